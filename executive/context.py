@@ -1,0 +1,74 @@
+"""The runtime services a tree's nodes use, handed to every node when the tree is built.
+
+Injecting them (rather than reaching for globals) is what lets the same tree run against the
+MuJoCo sim, a zenoh robot or the kinematic stand-in of the unit tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from executive.robot import Clock, JointTrajectory, Robot
+from executive.rules import Roles
+from executive.segment import GripperAction, Part, SegmentProvider
+from executive.world import Observation, WorldState
+
+
+@dataclass
+class Plan:
+    """What one step will send: joint trajectories and gripper actions, in order."""
+
+    items: list[JointTrajectory | GripperAction]
+    plan_ms: float = 0.0
+    figures: dict[str, float] = field(default_factory=dict)
+
+
+class StepPlanner(Protocol):
+    """Turns a step's world-frame parts into a checked, time-parametrized plan.
+
+    Raises ``executive.motion.planner.PlanningError`` (or any exception with a readable
+    message) when a part is unreachable, in collision or beyond the robot's limits.
+    """
+
+    def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> Plan: ...
+
+
+@dataclass
+class StepRecord:
+    """How one step went, for reports (``handloop run --json``)."""
+
+    name: str
+    node: str
+    status: str
+    t_start: float
+    t_end: float
+    reason: str = ""
+    plan_ms: float = 0.0
+
+    def as_dict(self) -> dict:
+        return {
+            "name": self.name, "node": self.node, "status": self.status,
+            "t_start": round(self.t_start, 3), "duration_s": round(self.t_end - self.t_start, 3),
+            "reason": self.reason, "plan_ms": round(self.plan_ms, 2),
+        }
+
+
+@dataclass
+class Context:
+    """World, robot, clock, planner and skills, as the nodes of one run see them."""
+
+    world: WorldState
+    robot: Robot
+    clock: Clock
+    observe: Callable[[], Observation]
+    planner: StepPlanner | None = None
+    segments: SegmentProvider | None = None
+    records: list[StepRecord] = field(default_factory=list)
+    services: dict[str, Any] = field(default_factory=dict)  # optional extras: perception, teach-in, library
+
+    def refresh(self) -> None:
+        """Re-derive the world state from a fresh observation."""
+        self.world.update(self.observe())

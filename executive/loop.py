@@ -1,0 +1,100 @@
+"""The tick loop: refresh the world, tick the tree, wait for the next period, repeat.
+
+The loop runs at a fixed rate on the robot's clock (:class:`executive.robot.Clock`): in the sim,
+waiting advances the physics, so a run is reproducible and as fast as the machine allows; on a
+real robot it is wall time. It stops when the root returns SUCCESS or FAILURE, on a timeout, or
+on cancel; a cancel halts the running nodes (which stop the robot) and keeps observing until the
+arm is at rest, so the world state left behind is consistent with the robot.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import py_trees
+from py_trees.common import Status
+
+from executive.context import Context
+from executive.log import TransitionLog
+from executive.robot import Action
+
+
+@dataclass
+class LoopResult:
+    """How a run of the loop ended."""
+
+    status: Status
+    ticks: int
+    overruns: int  # ticks whose work took longer than one period of wall time
+    duration_s: float  # on the robot's clock
+    max_tick_ms: float
+    cancelled: bool = False
+    timed_out: bool = False
+
+
+class TickLoop:
+    """Ticks ``root`` at ``rate_hz`` against the robot and world in ``context``."""
+
+    def __init__(
+        self,
+        root: py_trees.behaviour.Behaviour,
+        context: Context,
+        rate_hz: float = 100.0,
+        log: TransitionLog | None = None,
+        on_tick: Callable[[int], None] | None = None,
+    ) -> None:
+        if rate_hz <= 0:
+            raise ValueError("rate_hz must be positive")
+        self.root = root
+        self.ctx = context
+        self.period = 1.0 / rate_hz
+        self.log = log
+        self.on_tick = on_tick
+        self._cancel = False
+
+    def cancel(self) -> None:
+        """Ask the loop to halt the tree at the next tick (safe from another thread)."""
+        self._cancel = True
+
+    def run(self, timeout_s: float | None = None, cancel: Callable[[], bool] | None = None) -> LoopResult:
+        clock = self.ctx.clock
+        t0 = clock.now()
+        ticks = overruns = 0
+        max_tick = 0.0
+        status = Status.INVALID
+        while True:
+            if self._cancel or (cancel is not None and cancel()):
+                self._halt()
+                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, cancelled=True)
+            if timeout_s is not None and clock.now() - t0 >= timeout_s:
+                self._halt()
+                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, timed_out=True)
+            deadline = t0 + (ticks + 1) * self.period
+            w0 = time.perf_counter()
+            self.ctx.refresh()
+            self.root.tick_once()
+            status = self.root.status
+            if self.log is not None:
+                self.log.record(self.root, clock.now(), self.ctx.world)
+            work = time.perf_counter() - w0
+            max_tick = max(max_tick, work)
+            overruns += work > self.period
+            ticks += 1
+            if self.on_tick is not None:
+                self.on_tick(ticks)
+            if status in (Status.SUCCESS, Status.FAILURE):
+                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3)
+            clock.sleep_until(deadline)
+
+    def _halt(self, settle_s: float = 2.0) -> None:
+        """Halt every running node (each stops the robot) and wait until the arm is at rest."""
+        self.root.stop(Status.INVALID)
+        clock = self.ctx.clock
+        t_end = clock.now() + settle_s
+        while self.ctx.robot.status().arm is Action.RUNNING and clock.now() < t_end:
+            clock.sleep_until(clock.now() + self.period)
+        self.ctx.refresh()
+        if self.log is not None:
+            self.log.record(self.root, clock.now(), self.ctx.world, note="cancelled")

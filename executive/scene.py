@@ -1,0 +1,331 @@
+"""The scene description: table, containers (sources and sinks), blocks, markers and camera.
+
+One description feeds every consumer so that they cannot disagree about geometry: the MuJoCo
+builder (``sim``), the collision model (``executive.motion.collision``), the world state, the
+perception layer and the scripted teacher. The file format (``handloop.scene`` version 1, JSON)
+is documented in ``docs/scene.md``.
+
+Frames. World = robot base, z up, table top at z = 0. A container's frame sits at the centre of
+its footprint on the table, z up, x pointing from its front (the side a robot reaches in from)
+to its back. Every part below is an axis-aligned box in its container's frame.
+
+Container kinds:
+- ``crate``: an open box; blocks stand on its floor and are taken out from above.
+- ``shelf``: one compartment on a solid base, open at the front (-x), with a board above and a
+  low lip at the front edge, so a block must be lifted over the lip and pulled out.
+- ``box``: a crate with a lid hinged along its back top edge and a handle tab on the lid's front.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from executive import geometry as g
+
+ContainerKind = Literal["crate", "shelf", "box"]
+KINDS: tuple[str, ...] = ("crate", "shelf", "box")
+TAB_THICKNESS = 0.003
+FORMAT = "handloop.scene"
+VERSION = 1
+
+
+class SceneError(ValueError):
+    """A scene description that cannot be used; the message names the field."""
+
+
+@dataclass(frozen=True)
+class BoxPart:
+    """A box-shaped part: ``half`` extents (m) at ``T`` in its parent's frame.
+
+    ``name`` is globally unique (``crate_a/wall_left``); ``role`` tells collision rules what
+    it is (floor, wall, board, lip, base, lid, handle, table).
+    """
+
+    name: str
+    half: tuple[float, float, float]
+    T: np.ndarray
+    role: str
+
+
+@dataclass(frozen=True)
+class MarkerSpec:
+    """An ArUco marker (dictionary ``DICT_4X4_50`` ids) printed flat on a container part.
+
+    ``T`` is the marker's centre frame in the container frame: z out of the printed face,
+    x to the right of the printed image, y up the image. ``size`` is the black square's edge (m).
+    """
+
+    id: int
+    size: float
+    T: np.ndarray
+
+
+@dataclass
+class ContainerSpec:
+    """A source or sink: its kind, where it stands, and its inner dimensions."""
+
+    id: str
+    kind: ContainerKind
+    pose: tuple[float, float, float]  # x, y (m), yaw (rad) on the table
+    inner: tuple[float, float, float] = (0.20, 0.16, 0.08)  # length x, width y, height z (m)
+    wall: float = 0.008
+    elevation: float = 0.0  # shelf: height of the compartment floor's underside above the table
+    lip: float = 0.0  # shelf: height of the lip at the front edge of the compartment floor
+    capacity: int = 1
+    tab: float = 0.08  # depth of the flat marker tab at the back (+x), lying on the table; 0: none
+    markers: list[MarkerSpec] = field(default_factory=list)
+
+    @property
+    def T_world(self) -> np.ndarray:
+        return g.planar(*self.pose)
+
+    @property
+    def floor_z(self) -> float:
+        """Height of the inner floor surface in the container frame."""
+        return self.elevation + self.wall
+
+    @property
+    def outer(self) -> tuple[float, float, float]:
+        """Outer half extents (x, y) and total height of the static body (without lid)."""
+        l, w, h = self.inner
+        return (l / 2 + self.wall, w / 2 + self.wall, self.floor_z + h + (self.wall if self.kind == "shelf" else 0.0))
+
+    def parts(self) -> list[BoxPart]:
+        """The static parts in the container frame (the lid of a box is :meth:`lid_parts`)."""
+        l, w, h = self.inner
+        t = self.wall
+        z0 = self.floor_z
+        ox, oy = l / 2 + t, w / 2 + t
+        name = self.id
+        parts = [
+            BoxPart(f"{name}/floor", (ox, oy, t / 2), g.transform(p=[0, 0, self.elevation + t / 2]), "floor"),
+            BoxPart(f"{name}/wall_left", (ox, t / 2, h / 2), g.transform(p=[0, oy - t / 2, z0 + h / 2]), "wall"),
+            BoxPart(f"{name}/wall_right", (ox, t / 2, h / 2), g.transform(p=[0, -oy + t / 2, z0 + h / 2]), "wall"),
+            BoxPart(f"{name}/wall_back", (t / 2, w / 2, h / 2), g.transform(p=[ox - t / 2, 0, z0 + h / 2]), "wall"),
+        ]
+        if self.kind in ("crate", "box"):
+            parts.append(BoxPart(f"{name}/wall_front", (t / 2, w / 2, h / 2), g.transform(p=[-ox + t / 2, 0, z0 + h / 2]), "wall"))
+        else:  # shelf: open front with a lip, a board above, a solid base below
+            parts.append(BoxPart(f"{name}/board", (ox, oy, t / 2), g.transform(p=[0, 0, z0 + h + t / 2]), "board"))
+            if self.lip > 0:
+                parts.append(BoxPart(f"{name}/lip", (t / 2, w / 2, self.lip / 2), g.transform(p=[-ox + t / 2, 0, z0 + self.lip / 2]), "lip"))
+            if self.elevation > 0:
+                parts.append(BoxPart(f"{name}/base", (ox, oy, self.elevation / 2), g.transform(p=[0, 0, self.elevation / 2]), "base"))
+        if self.tab > 0:
+            # A plate on the table behind the container: the camera sees it past the walls.
+            parts.append(BoxPart(f"{name}/tab", (self.tab / 2, oy, TAB_THICKNESS / 2), g.transform(p=[ox + self.tab / 2, 0, TAB_THICKNESS / 2]), "tab"))
+        return parts
+
+    def T_tab_top(self) -> np.ndarray:
+        """Frame on the upper face of the marker tab, at its centre (z up)."""
+        l, w, h = self.inner
+        return g.transform(p=[l / 2 + self.wall + self.tab / 2, 0.0, TAB_THICKNESS])
+
+    # --- the lid of a box -------------------------------------------------------------
+    @property
+    def has_lid(self) -> bool:
+        return self.kind == "box"
+
+    @property
+    def T_hinge(self) -> np.ndarray:
+        """The hinge frame in the container frame: on the back top edge, y along the hinge axis.
+
+        A lid angle ``a`` >= 0 turns the lid about the hinge's y axis by ``+a``, which lifts its
+        front edge (the lid extends towards -x from the hinge).
+        """
+        l, w, h = self.inner
+        return g.transform(p=[l / 2 + self.wall, 0.0, self.floor_z + h])
+
+    def lid_parts(self) -> list[BoxPart]:
+        """Lid plate and handle, in the hinge frame (lid closed: angle 0)."""
+        if not self.has_lid:
+            return []
+        l, w, h = self.inner
+        t = self.wall
+        ox, oy = l / 2 + t, w / 2 + t
+        plate = BoxPart(f"{self.id}/lid", (ox, oy, t / 2), g.transform(p=[-ox, 0, t / 2]), "lid")
+        handle = BoxPart(f"{self.id}/handle", (0.005, 0.03, 0.015), g.transform(p=[-2 * ox + 0.02, 0, t + 0.015]), "handle")
+        return [plate, handle]
+
+    def T_hinge_lid(self, angle: float) -> np.ndarray:
+        """The lid's frame in the hinge frame at a lid angle (rad, 0 = closed)."""
+        c, s = np.cos(angle), np.sin(angle)
+        return g.transform(np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]))
+
+    # --- volumes ----------------------------------------------------------------------
+    def inner_volume(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) corners of the inner space in the container frame."""
+        l, w, h = self.inner
+        z0 = self.floor_z
+        return np.array([-l / 2, -w / 2, z0]), np.array([l / 2, w / 2, z0 + h])
+
+    def contains_point(self, p_world: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether a world point lies in the inner space (grown by ``margin`` metres)."""
+        p = (g.inverse(self.T_world) @ np.append(p_world, 1.0))[:3]
+        lo, hi = self.inner_volume()
+        return bool(np.all(p >= lo - margin) and np.all(p <= hi + margin))
+
+
+@dataclass
+class BlockSpec:
+    """An object to be handled: a box of ``size`` (m) standing in container ``inside``."""
+
+    id: str
+    size: tuple[float, float, float] = (0.04, 0.04, 0.04)
+    mass: float = 0.1
+    inside: str = ""
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x, y (m), yaw (rad) in the container
+
+    def T_container(self, container: ContainerSpec) -> np.ndarray:
+        """The block's resting pose in its container's frame."""
+        x, y, yaw = self.offset
+        return g.planar(x, y, yaw, z=container.floor_z + self.size[2] / 2)
+
+
+@dataclass
+class CameraSpec:
+    """A pinhole camera: position, the point it looks at, vertical field of view, resolution."""
+
+    pos: tuple[float, float, float] = (0.45, 0.0, 1.25)
+    target: tuple[float, float, float] = (0.45, 0.0, 0.0)
+    up: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    fovy_deg: float = 50.0
+    width: int = 640
+    height: int = 480
+
+    @property
+    def T_world(self) -> np.ndarray:
+        """Camera frame in the world, OpenCV convention: z forward, x right, y down the image."""
+        z = np.subtract(self.target, self.pos)
+        z = z / np.linalg.norm(z)
+        x = np.cross(z, self.up)
+        if np.linalg.norm(x) < 1e-9:
+            raise SceneError("camera.up is parallel to the viewing direction")
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        return g.transform(np.column_stack([x, y, z]), np.array(self.pos))
+
+    @property
+    def K(self) -> np.ndarray:
+        """Intrinsic matrix of the ideal (distortion-free) camera."""
+        f = 0.5 * self.height / np.tan(np.radians(self.fovy_deg) / 2)
+        return np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
+
+
+@dataclass
+class TableSpec:
+    """The table top: a box whose upper face is the plane z = 0."""
+
+    x: tuple[float, float] = (-0.35, 1.05)
+    y: tuple[float, float] = (-0.85, 0.85)
+    thickness: float = 0.04
+
+    def part(self) -> BoxPart:
+        cx, cy = sum(self.x) / 2, sum(self.y) / 2
+        half = ((self.x[1] - self.x[0]) / 2, (self.y[1] - self.y[0]) / 2, self.thickness / 2)
+        return BoxPart("table", half, g.transform(p=[cx, cy, -self.thickness / 2]), "table")
+
+
+@dataclass
+class Scene:
+    """Everything on the table, as taught or as found at reproduction."""
+
+    containers: list[ContainerSpec]
+    blocks: list[BlockSpec]
+    table: TableSpec = field(default_factory=TableSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+
+    def container(self, cid: str) -> ContainerSpec:
+        for c in self.containers:
+            if c.id == cid:
+                return c
+        raise SceneError(f"no container {cid!r} in the scene (have: {', '.join(c.id for c in self.containers)})")
+
+    def block(self, bid: str) -> BlockSpec:
+        for b in self.blocks:
+            if b.id == bid:
+                return b
+        raise SceneError(f"no block {bid!r} in the scene (have: {', '.join(b.id for b in self.blocks)})")
+
+    def static_parts_world(self) -> list[BoxPart]:
+        """Table and every container's static parts, posed in the world frame."""
+        out = [self.table.part()]
+        for c in self.containers:
+            Tw = c.T_world
+            out += [BoxPart(p.name, p.half, Tw @ p.T, p.role) for p in c.parts()]
+        return out
+
+    def lid_parts_world(self, angles: dict[str, float] | None = None) -> list[BoxPart]:
+        """Lids and handles posed in the world at the given lid angles (default closed)."""
+        out = []
+        for c in self.containers:
+            if not c.has_lid:
+                continue
+            T = c.T_world @ c.T_hinge @ c.T_hinge_lid((angles or {}).get(c.id, 0.0))
+            out += [BoxPart(p.name, p.half, T @ p.T, p.role) for p in c.lid_parts()]
+        return out
+
+    # --- file format ------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        def container(c: ContainerSpec) -> dict:
+            d = asdict(c)
+            d["pose"] = [c.pose[0], c.pose[1], float(np.degrees(c.pose[2]))]
+            d["markers"] = [{"id": m.id, "size": m.size, "T": np.asarray(m.T).tolist()} for m in c.markers]
+            return d
+
+        blocks = []
+        for b in self.blocks:
+            d = asdict(b)
+            d["offset"] = [b.offset[0], b.offset[1], float(np.degrees(b.offset[2]))]
+            blocks.append(d)
+        return {
+            "format": FORMAT, "version": VERSION,
+            "table": asdict(self.table), "camera": asdict(self.camera),
+            "containers": [container(c) for c in self.containers], "blocks": blocks,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "scene") -> "Scene":
+        if d.get("format") != FORMAT:
+            raise SceneError(f"{where}: format must be {FORMAT!r}, got {d.get('format')!r}")
+        if d.get("version") != VERSION:
+            raise SceneError(f"{where}: version {d.get('version')!r} not supported (this handloop reads {VERSION})")
+        try:
+            containers = []
+            for i, c in enumerate(d["containers"]):
+                if c.get("kind") not in KINDS:
+                    raise SceneError(f"{where}: containers[{i}].kind must be one of {KINDS}, got {c.get('kind')!r}")
+                c = dict(c)
+                x, y, yaw = c.pop("pose")
+                markers = [MarkerSpec(int(m["id"]), float(m["size"]), np.array(m["T"], float)) for m in c.pop("markers", [])]
+                containers.append(ContainerSpec(pose=(float(x), float(y), float(np.radians(yaw))), markers=markers, **_tuples(c)))
+            blocks = []
+            for b in d["blocks"]:
+                b = dict(b)
+                ox, oy, oyaw = b.pop("offset", (0.0, 0.0, 0.0))
+                blocks.append(BlockSpec(offset=(float(ox), float(oy), float(np.radians(oyaw))), **_tuples(b)))
+            return cls(containers, blocks, TableSpec(**_tuples(d.get("table", {}))), CameraSpec(**_tuples(d.get("camera", {}))))
+        except KeyError as e:
+            raise SceneError(f"{where}: missing field {e.args[0]!r}") from None
+        except TypeError as e:
+            raise SceneError(f"{where}: {e}") from None
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Scene":
+        try:
+            d = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as e:
+            raise SceneError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+        return cls.from_dict(d, where=str(path))
+
+
+def _tuples(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

@@ -1,0 +1,189 @@
+"""The ten step nodes of the material handling loop, as py_trees behaviours.
+
+A step node runs one rule ``pi = A --sigma--> B`` (:mod:`executive.rules`):
+
+1. on its first tick it checks A against the observed world; if A does not hold it fails at
+   once, sends nothing, and its feedback names the step and the unmet predicate;
+2. it asks the skill library for the rule's parts in the world frame (DMP rollouts mapped into
+   the current source/sink frames) and the planner for a checked joint plan; a planning failure
+   (unreachable, collision, limits) fails the node before anything moves;
+3. it sends the plan's trajectories and gripper actions one by one, RUNNING meanwhile;
+4. when the robot reports the last one done, it checks B, again from observations.
+
+Halting a running step (a reactive parent, a timeout, a cancel) stops the robot.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from executive.context import Context, StepRecord
+from executive.registry import NodeArgs, NodeModel, Port
+from executive.robot import Action, JointTrajectory
+from executive.rules import RULES, Roles, first_unmet
+from executive.segment import Frames, GripperAction, NoSegment
+
+
+class StepNode(py_trees.behaviour.Behaviour):
+    """One rule of the loop; subclasses only name their ``step``."""
+
+    step: str = ""
+
+    def __init__(self, args: NodeArgs) -> None:
+        super().__init__(name=args.name or self.step)
+        self.ports = args.ports
+        self.ctx: Context = args.context
+        self._items: list[JointTrajectory | GripperAction] = []
+        self._index = 0
+        self._failure: str | None = None
+        self._t_start = 0.0
+        self._plan_ms = 0.0
+
+    # --- helpers -------------------------------------------------------------------------
+    def _port(self, name: str) -> Any:
+        p = self.ports.get(name)
+        return p.get() if p is not None else None
+
+    def _roles(self) -> Roles:
+        return Roles(self._port("source"), self._port("sink"), self._port("object"))
+
+    def _fail(self, why: str) -> None:
+        self._failure = f"{self.step}: {why}"
+        self.feedback_message = self._failure
+
+    # --- py_trees life cycle -------------------------------------------------------------
+    def initialise(self) -> None:
+        self._items, self._index, self._failure = [], 0, None
+        self._t_start = self.ctx.clock.now()
+        self._plan_ms = 0.0
+        rule = RULES[self.step]
+        roles = self._roles()
+        missing = [r for r in rule.needs if getattr(roles, r) in (None, "")]
+        if missing:
+            return self._fail(f"port {', '.join(missing)} not set")
+        world = self.ctx.world
+        try:
+            unmet = first_unmet(rule.A, world, roles)
+        except KeyError as e:
+            return self._fail(str(e.args[0]))
+        if unmet is not None:
+            return self._fail(f"{unmet.statement} does not hold: {unmet.detail}")
+        skill = self._port("skill")
+        # A step uses only the frame of the container it names; the other stays at the world.
+        frames = Frames(self._frame(roles.source), self._frame(roles.sink))
+        try:
+            parts = self.ctx.segments.parts(skill, self.step, frames, world.robot.T_world_tcp)
+        except NoSegment as e:
+            return self._fail(str(e))
+        try:
+            plan = self.ctx.planner.plan_step(self.step, parts, world.robot.q, world, roles)
+        except Exception as e:  # planning failures of every kind carry a readable message
+            return self._fail(f"not planned: {e}")
+        self._plan_ms = plan.plan_ms
+        self._items = plan.items
+        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms"
+        self._send()
+
+    def _frame(self, cid: str | None) -> np.ndarray:
+        c = self.ctx.world.containers.get(cid) if cid else None
+        return c.T_world if c is not None else np.eye(4)
+
+    def _send(self) -> None:
+        item = self._items[self._index]
+        robot = self.ctx.robot
+        if isinstance(item, JointTrajectory):
+            robot.execute(item)
+        elif item.kind == "grasp":
+            robot.gripper_grasp(item.width, item.force)
+        else:
+            robot.gripper_move(item.width)
+
+    def update(self) -> Status:
+        if self._failure:
+            return Status.FAILURE
+        status = self.ctx.robot.status()
+        item = self._items[self._index]
+        state = status.arm if isinstance(item, JointTrajectory) else status.gripper
+        if state is Action.RUNNING:
+            return Status.RUNNING
+        if state is Action.FAILED:
+            self._fail(f"{_describe(item)} failed: {status.message or 'robot reported failure'}")
+            return Status.FAILURE
+        self._index += 1
+        if self._index < len(self._items):
+            self._send()
+            return Status.RUNNING
+        try:
+            unmet = first_unmet(RULES[self.step].B, self.ctx.world, self._roles())
+        except KeyError as e:
+            self._fail(str(e.args[0]))
+            return Status.FAILURE
+        if unmet is not None:
+            self._fail(f"end state {unmet.statement} does not hold: {unmet.detail}")
+            return Status.FAILURE
+        self.feedback_message = f"{self.step}: done"
+        return Status.SUCCESS
+
+    def terminate(self, new_status: Status) -> None:
+        halted = new_status == Status.INVALID and self.status == Status.RUNNING
+        if halted:
+            self.ctx.robot.stop()
+            self.feedback_message = f"{self.step}: halted, robot stopped"
+        if new_status in (Status.SUCCESS, Status.FAILURE) or halted:
+            final = "HALTED" if halted else new_status.name
+            self.ctx.records.append(StepRecord(self.step, self.name, final, self._t_start, self.ctx.clock.now(),
+                                               "" if final == "SUCCESS" else (self._failure or self.feedback_message),
+                                               self._plan_ms))
+
+
+def _describe(item: JointTrajectory | GripperAction) -> str:
+    if isinstance(item, JointTrajectory):
+        return f"trajectory {item.name or ''}".strip()
+    return f"gripper {item.kind}"
+
+
+def _make(step: str, cls_name: str) -> type[StepNode]:
+    return type(cls_name, (StepNode,), {"step": step, "__doc__": f"The {step} step: {_rule_text(step)}."})
+
+
+def _rule_text(step: str) -> str:
+    r = RULES[step]
+    return f"checks A ({len(r.A)} predicates), runs the learned segment, checks B ({len(r.B)} predicates)"
+
+
+STEP_CLASSES: dict[str, type[StepNode]] = {
+    s: _make(s, c)
+    for s, c in (
+        ("approach", "Approach"), ("pickup", "Pickup"), ("move", "Move"), ("placedown", "Placedown"),
+        ("leave", "Leave"), ("safemove", "SafeMove"), ("pre_source", "PreSource"), ("pre_sink", "PreSink"),
+        ("post_source", "PostSource"), ("post_sink", "PostSink"),
+    )
+}
+
+_PORT_DOC = {
+    "source": "id of the source container (O)",
+    "sink": "id of the sink container (I)",
+    "object": "id of the object o_j that is moved",
+    "skill": "id of the learned skill in the library",
+}
+
+
+def step_models() -> list[NodeModel]:
+    """Node models of the ten steps, for the registry and Groot2."""
+    out = []
+    for step, cls in STEP_CLASSES.items():
+        rule = RULES[step]
+        names = ["source", "sink", "object", "skill"]
+        if step == "safemove":
+            names = ["skill"]
+        elif step in ("approach", "pickup", "pre_source", "post_source"):
+            names = ["source", "object", "skill"]
+        elif step in ("placedown", "leave", "pre_sink", "post_sink"):
+            names = ["sink", "object", "skill"]
+        ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", None, _PORT_DOC[n]) for n in names)
+        out.append(NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, cls.__doc__ or ""))
+    return out

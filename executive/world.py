@@ -1,0 +1,299 @@
+"""The world state and the paper's state predicates, refreshed from observations every tick.
+
+The paper writes start and end states of a rule as sets of facts: ``O(o_j)`` (the source holds
+o_j), ``I(.)`` (the sink has room), ``R(.)`` (the gripper is empty), ``R(o_j)`` (it holds o_j),
+``O(o_j, R(.))`` (the empty gripper is in the source around o_j), ``I(R(o_j))`` (the loaded
+gripper is in the sink). Here each is a function of the *observed* world returning a
+:class:`Check`, so a pickup whose block slipped fails its end-state check even though the tree
+believes it grasped.
+
+What is observed (an :class:`Observation`) depends on the robot: the sim gives ground truth for
+everything; a real cell gives joint state, gripper width and camera estimates of the
+containers, and block poses only where something sees them. Facts that cannot be observed fall
+back to the last known value, and the check messages say which facts were used.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from executive import geometry as g
+from executive.scene import ContainerSpec, Scene
+
+LID_OPEN = np.radians(70.0)  # a lid opened at least this far lets a gripper in
+LID_CLOSED = np.radians(4.0)  # a lid within this of its seat counts as closed
+GRASP_TOLERANCE = 0.006  # m: gripper width within this of the block's width means "holding"
+NEAR_TCP = 0.03  # m: a block centre this close to the TCP is between the fingers
+INSIDE_MARGIN = 0.01  # m: how far outside a container's inner space still counts as inside
+
+
+@dataclass
+class Observation:
+    """One snapshot of what the robot and its sensors report.
+
+    Missing entries mean "not observed this tick" (the world keeps the last known value).
+    ``finger_contacts`` maps a block id to how many fingers touch it (None: not sensed).
+    """
+
+    time: float
+    q: np.ndarray
+    gripper_width: float
+    T_world_tcp: np.ndarray
+    containers: dict[str, np.ndarray] = field(default_factory=dict)
+    lid_angles: dict[str, float] = field(default_factory=dict)
+    blocks: dict[str, np.ndarray] = field(default_factory=dict)
+    finger_contacts: dict[str, int] | None = None
+
+
+@dataclass(frozen=True)
+class Check:
+    """The value of one state predicate, with the paper's notation and the reason it fails."""
+
+    holds: bool
+    statement: str  # e.g. "O(block_1)"
+    detail: str = ""  # e.g. "source crate_a is empty"
+
+    def __bool__(self) -> bool:
+        return self.holds
+
+
+@dataclass
+class ContainerState:
+    """A source or sink as currently known."""
+
+    spec: ContainerSpec
+    T_world: np.ndarray
+    lid_angle: float | None = None
+    located: bool = True
+    contents: set[str] = field(default_factory=set)
+
+    @property
+    def id(self) -> str:
+        return self.spec.id
+
+
+@dataclass
+class BlockState:
+    """An object to be handled, as last observed."""
+
+    id: str
+    size: tuple[float, float, float]
+    T_world: np.ndarray
+    observed: bool = True
+
+
+@dataclass
+class RobotState:
+    """Where the robot is and what it holds."""
+
+    q: np.ndarray
+    gripper_width: float
+    T_world_tcp: np.ndarray
+    holding: str | None = None
+    inside: str | None = None  # the container the TCP is in, if any
+
+
+class WorldState:
+    """Containers, blocks and robot, derived from observations; the blackboard's ground."""
+
+    def __init__(self, scene: Scene, q0: np.ndarray | None = None) -> None:
+        self.scene = copy.deepcopy(scene)
+        self.time = 0.0
+        self.containers = {
+            c.id: ContainerState(c, c.T_world, 0.0 if c.has_lid else None) for c in self.scene.containers
+        }
+        self.blocks: dict[str, BlockState] = {}
+        for b in self.scene.blocks:
+            c = self.scene.container(b.inside) if b.inside else None
+            T = c.T_world @ b.T_container(c) if c else np.eye(4)
+            self.blocks[b.id] = BlockState(b.id, b.size, T, observed=False)
+        self.robot = RobotState(np.zeros(7) if q0 is None else np.asarray(q0, float), 0.08, np.eye(4))
+        self._derive()
+
+    # --- refresh --------------------------------------------------------------------
+    def update(self, obs: Observation) -> None:
+        """Take in one observation and re-derive every fact from it."""
+        self.time = obs.time
+        r = self.robot
+        r.q, r.gripper_width, r.T_world_tcp = np.asarray(obs.q, float), float(obs.gripper_width), obs.T_world_tcp
+        for cid, T in obs.containers.items():
+            if cid in self.containers:
+                c = self.containers[cid]
+                c.T_world = T
+                c.spec.pose = g.planar_of(T)
+        for cid, a in obs.lid_angles.items():
+            if cid in self.containers:
+                self.containers[cid].lid_angle = float(a)
+        for bid, T in obs.blocks.items():
+            if bid in self.blocks:
+                self.blocks[bid].T_world, self.blocks[bid].observed = T, True
+        self._derive(obs.finger_contacts)
+
+    def set_located(self, cid: str, located: bool) -> None:
+        """Mark whether perception currently trusts the container's pose."""
+        self.containers[cid].located = located
+
+    def _derive(self, finger_contacts: dict[str, int] | None = None) -> None:
+        r = self.robot
+        tcp = r.T_world_tcp[:3, 3]
+        r.holding = None
+        for b in self.blocks.values():
+            if self._held(b, finger_contacts):
+                r.holding = b.id
+        for c in self.containers.values():
+            c.contents = {
+                b.id for b in self.blocks.values()
+                if b.id != r.holding and c.spec.contains_point(b.T_world[:3, 3], INSIDE_MARGIN)
+            }
+        r.inside = next((c.id for c in self.containers.values() if c.spec.contains_point(tcp, INSIDE_MARGIN)), None)
+
+    def _held(self, b: BlockState, finger_contacts: dict[str, int] | None) -> bool:
+        width_ok = min(b.size[:2]) - GRASP_TOLERANCE <= self.robot.gripper_width <= max(b.size[:2]) + GRASP_TOLERANCE
+        if not width_ok:
+            return False
+        if finger_contacts is not None and finger_contacts.get(b.id, 0) < 2:
+            return False
+        if b.observed:
+            return bool(np.linalg.norm(b.T_world[:3, 3] - self.robot.T_world_tcp[:3, 3]) < NEAR_TCP)
+        return True
+
+    # --- the paper's predicates ----------------------------------------------------------
+    def _container(self, cid: str) -> ContainerState:
+        if cid not in self.containers:
+            raise KeyError(f"no container {cid!r} in the world (have: {', '.join(self.containers)})")
+        return self.containers[cid]
+
+    def _block(self, bid: str) -> BlockState:
+        if bid not in self.blocks:
+            raise KeyError(f"no object {bid!r} in the world (have: {', '.join(self.blocks)})")
+        return self.blocks[bid]
+
+    def _role(self, cid: str) -> str:
+        return f"{self._container(cid).spec.kind} {cid}"
+
+    def contains(self, cid: str, bid: str, letter: str = "O") -> Check:
+        """``O(o_j)`` / ``I(o_j)``: container ``cid`` holds block ``bid``."""
+        c, _ = self._container(cid), self._block(bid)
+        st = f"{letter}({bid})"
+        if bid in c.contents:
+            return Check(True, st)
+        if self.robot.holding == bid:
+            return Check(False, st, f"{bid} is in the gripper, not in {self._role(cid)}")
+        if not c.contents:
+            return Check(False, st, f"{self._role(cid)} is empty")
+        return Check(False, st, f"{self._role(cid)} holds {', '.join(sorted(c.contents))}, not {bid}")
+
+    def lacks(self, cid: str, bid: str, letter: str = "O") -> Check:
+        """``O(.)`` after pickup: block ``bid`` has left container ``cid``."""
+        c = self._container(cid)
+        st = f"{letter}(.)"
+        if bid in c.contents:
+            return Check(False, st, f"{bid} is still in {self._role(cid)}")
+        return Check(True, st)
+
+    def has_room(self, cid: str, letter: str = "I") -> Check:
+        """``I(.)``: container ``cid`` has capacity for one more object."""
+        c = self._container(cid)
+        st = f"{letter}(.)"
+        if len(c.contents) < c.spec.capacity:
+            return Check(True, st)
+        return Check(False, st, f"{self._role(cid)} is full ({', '.join(sorted(c.contents))}, capacity {c.spec.capacity})")
+
+    def gripper_empty(self) -> Check:
+        """``R(.)``: the gripper holds nothing."""
+        if self.robot.holding is None:
+            return Check(True, "R(.)")
+        return Check(False, "R(.)", f"the gripper holds {self.robot.holding}")
+
+    def holding(self, bid: str) -> Check:
+        """``R(o_j)``: the gripper holds block ``bid``."""
+        b = self._block(bid)
+        st = f"R({bid})"
+        if self.robot.holding == bid:
+            return Check(True, st)
+        w = self.robot.gripper_width
+        if self.robot.holding:
+            return Check(False, st, f"the gripper holds {self.robot.holding}, not {bid}")
+        dist = np.linalg.norm(b.T_world[:3, 3] - self.robot.T_world_tcp[:3, 3])
+        return Check(False, st, f"the gripper is empty (width {w * 1000:.1f} mm, {bid} is {dist * 1000:.0f} mm from the TCP)")
+
+    def tcp_inside(self, cid: str) -> Check:
+        """The TCP is inside container ``cid``'s inner space."""
+        st = f"TCP in {cid}"
+        if self.robot.inside == cid:
+            return Check(True, st)
+        where = f"in {self.robot.inside}" if self.robot.inside else "outside every container"
+        return Check(False, st, f"the TCP is {where}")
+
+    def tcp_free(self) -> Check:
+        """The TCP is outside every container (a free position)."""
+        if self.robot.inside is None:
+            return Check(True, "TCP free")
+        return Check(False, "TCP free", f"the TCP is still in {self.robot.inside}")
+
+    def around(self, cid: str, bid: str, letter: str = "O") -> Check:
+        """``O(o_j, R(.))``: the empty gripper is in container ``cid`` around block ``bid``."""
+        st = f"{letter}({bid}, R(.))"
+        for sub in (self.contains(cid, bid, letter), self.gripper_empty(), self.tcp_inside(cid)):
+            if not sub:
+                return Check(False, st, sub.detail)
+        d = np.linalg.norm(self._block(bid).T_world[:3, 3] - self.robot.T_world_tcp[:3, 3])
+        if d > NEAR_TCP:
+            return Check(False, st, f"{bid} is {d * 1000:.0f} mm from the TCP, not between the fingers")
+        return Check(True, st)
+
+    def loaded_inside(self, cid: str, bid: str, letter: str = "I") -> Check:
+        """``I(R(o_j))``: the gripper holding ``bid`` is inside container ``cid``."""
+        st = f"{letter}(R({bid}))"
+        for sub in (self.holding(bid), self.tcp_inside(cid)):
+            if not sub:
+                return Check(False, st, sub.detail)
+        return Check(True, st)
+
+    def is_open(self, cid: str) -> Check:
+        """The container can be reached into: it has no lid, or its lid is open."""
+        c = self._container(cid)
+        st = f"open({cid})"
+        if c.lid_angle is None or c.lid_angle >= LID_OPEN:
+            return Check(True, st)
+        return Check(False, st, f"the lid of {self._role(cid)} is at {np.degrees(c.lid_angle):.0f} deg (open is >= {np.degrees(LID_OPEN):.0f})")
+
+    def is_closed(self, cid: str) -> Check:
+        """The container's lid is closed (a container without lid never counts as closed)."""
+        c = self._container(cid)
+        st = f"closed({cid})"
+        if c.lid_angle is None:
+            return Check(False, st, f"{self._role(cid)} has no lid")
+        if c.lid_angle <= LID_CLOSED:
+            return Check(True, st)
+        return Check(False, st, f"the lid of {self._role(cid)} is at {np.degrees(c.lid_angle):.0f} deg (closed is <= {np.degrees(LID_CLOSED):.0f})")
+
+    def is_located(self, cid: str) -> Check:
+        """Perception trusts the container's pose."""
+        st = f"located({cid})"
+        if self._container(cid).located:
+            return Check(True, st)
+        return Check(False, st, f"{self._role(cid)} is not reliably located")
+
+    def snapshot(self) -> dict:
+        """A JSON-able summary for transition logs and reports."""
+        return {
+            "time": round(self.time, 4),
+            "robot": {
+                "holding": self.robot.holding, "inside": self.robot.inside,
+                "gripper_width": round(self.robot.gripper_width, 4),
+                "tcp": [round(float(v), 4) for v in self.robot.T_world_tcp[:3, 3]],
+            },
+            "containers": {
+                c.id: {
+                    "pose": [round(v, 4) for v in g.planar_of(c.T_world)[:2]] + [round(float(np.degrees(g.planar_of(c.T_world)[2])), 2)],
+                    "contents": sorted(c.contents),
+                    **({"lid_deg": round(float(np.degrees(c.lid_angle)), 1)} if c.lid_angle is not None else {}),
+                }
+                for c in self.containers.values()
+            },
+            "blocks": {b.id: [round(float(v), 4) for v in b.T_world[:3, 3]] for b in self.blocks.values()},
+        }
