@@ -111,6 +111,7 @@ class WorldState:
             T = c.T_world @ b.T_container(c) if c else np.eye(4)
             self.blocks[b.id] = BlockState(b.id, b.size, T, observed=False)
         self.robot = RobotState(np.zeros(7) if q0 is None else np.asarray(q0, float), 0.08, np.eye(4))
+        self._contacts: dict[str, int] | None = None
         self._derive()
 
     # --- refresh --------------------------------------------------------------------
@@ -130,7 +131,12 @@ class WorldState:
         for bid, T in obs.blocks.items():
             if bid in self.blocks:
                 self.blocks[bid].T_world, self.blocks[bid].observed = T, True
+        self._contacts = obs.finger_contacts
         self._derive(obs.finger_contacts)
+
+    def update_derived(self) -> None:
+        """Re-derive contents and holding after container poses were changed (e.g. by perception)."""
+        self._derive(self._contacts)
 
     def set_located(self, cid: str, located: bool) -> None:
         """Mark whether perception currently trusts the container's pose."""

@@ -1,0 +1,62 @@
+"""The Observe node takes container poses from a locator and refuses untrusted ones."""
+
+from dataclasses import dataclass
+
+import numpy as np
+from py_trees.common import Status
+
+from executive.observe import Observe
+from executive.steps import STEP_CLASSES
+from tests.cell import Cell
+
+
+@dataclass
+class Estimate:
+    id: str
+    status: str
+    pose: tuple | None
+    reason: str = ""
+
+
+class Locator:
+    def __init__(self, estimates):
+        self.estimates = estimates
+
+    def locate(self):
+        return self.estimates
+
+
+def test_located_poses_enter_the_world_state():
+    cell = Cell()
+    cell.ctx.services["perception"] = Locator([Estimate("crate_a", "located", (0.52, -0.2, np.radians(30))),
+                                                Estimate("crate_b", "located", (0.5, 0.25, 0.0))])
+    node = Observe(cell.args("observe", source="crate_a", sink="crate_b"))
+    node.tick_once()
+    assert node.status == Status.SUCCESS
+    T = cell.world.containers["crate_a"].T_world
+    assert np.allclose(T[:2, 3], [0.52, -0.2]) and np.isclose(np.arctan2(T[1, 0], T[0, 0]), np.radians(30))
+    assert "crate_a at (0.520, -0.200, 30.0 deg)" in node.feedback_message
+
+
+def test_a_rejected_container_blocks_the_task_from_starting():
+    cell = Cell()
+    cell.ctx.services["perception"] = Locator([Estimate("crate_a", "rejected", None, "pose 4 cm above the table plane"),
+                                                Estimate("crate_b", "located", (0.5, 0.25, 0.0))])
+    node = Observe(cell.args("observe", source="crate_a", sink="crate_b"))
+    node.tick_once()
+    assert node.status == Status.FAILURE
+    assert "crate_a rejected (pose 4 cm above the table plane)" in node.feedback_message
+    approach = STEP_CLASSES["approach"](cell.args("approach", source="crate_a", object="block_1", skill="s"))
+    cell.ctx.refresh()
+    approach.tick_once()
+    assert approach.status == Status.FAILURE
+    assert "approach: located(crate_a) does not hold: crate crate_a is not reliably located" in approach.feedback_message
+    assert cell.robot.sent == []
+
+
+def test_an_unseen_container_is_reported():
+    cell = Cell()
+    cell.ctx.services["perception"] = Locator([Estimate("crate_a", "located", (0.5, -0.25, 0.0))])
+    node = Observe(cell.args("observe", source="crate_a", sink="crate_b"))
+    node.tick_once()
+    assert node.status == Status.FAILURE and "crate_b not seen" in node.feedback_message

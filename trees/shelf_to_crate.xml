@@ -1,0 +1,52 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!--
+  shelf_to_crate: level 2 of the paper ("5+5 Steps of the Material Handling Loop", 3.2.1 and
+  experiment 2). Lift the block, pull it out of a shelf compartment and place it in a crate.
+  The tree has the same steps as crate_to_crate: what makes it a shelf task (approaching into
+  the compartment, lifting and pulling the block out) is in the learned skill's segments, which
+  run in the shelf's frame.
+
+  Blackboard keys the caller sets: source (the shelf), sink (the crate), object, skill.
+-->
+<root BTCPP_format="4" main_tree_to_execute="ShelfToCrate">
+
+  <BehaviorTree ID="ShelfToCrate">
+    <Sequence name="shelf_to_crate">
+      <SubTree ID="Pick" source="{source}" object="{object}" skill="{skill}"/>
+      <Move source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <SubTree ID="Place" sink="{sink}" object="{object}" skill="{skill}"/>
+      <SafeMove skill="{skill}"/>
+    </Sequence>
+  </BehaviorTree>
+
+  <!-- Pick = approach + pickup; a failed pickup is retried once by approaching again. -->
+  <BehaviorTree ID="Pick">
+    <RetryUntilSuccessful num_attempts="2">
+      <Sequence name="pick">
+        <Approach source="{source}" object="{object}" skill="{skill}"/>
+        <Pickup source="{source}" object="{object}" skill="{skill}"/>
+      </Sequence>
+    </RetryUntilSuccessful>
+  </BehaviorTree>
+
+  <!-- Place = placedown + leave. -->
+  <BehaviorTree ID="Place">
+    <Sequence name="place">
+      <Placedown sink="{sink}" object="{object}" skill="{skill}"/>
+      <Leave sink="{sink}" object="{object}" skill="{skill}"/>
+    </Sequence>
+  </BehaviorTree>
+
+  <TreeNodesModel>
+    <SubTree ID="Pick">
+      <input_port name="source">id of the source container (O)</input_port>
+      <input_port name="object">id of the object o_j that is moved</input_port>
+      <input_port name="skill">id of the learned skill in the library</input_port>
+    </SubTree>
+    <SubTree ID="Place">
+      <input_port name="sink">id of the sink container (I)</input_port>
+      <input_port name="object">id of the object o_j that is moved</input_port>
+      <input_port name="skill">id of the learned skill in the library</input_port>
+    </SubTree>
+  </TreeNodesModel>
+</root>
