@@ -1,0 +1,135 @@
+"""The paper's test configurations (Figure 9) and the scenes of the three task kinds.
+
+Configuration 1 is where the task is taught; 2-8 move the source or the sink as in the paper's
+design of experiments (section 4.2): 2 and 3 turn the source by +45 / -45 degrees about z, 4
+shifts it +10 cm in y; 5, 6, 7 do the same to the sink; 8 turns the source +45 and the sink -45
+degrees. ``scene_for`` builds the scene of a task kind in one configuration or at any placement.
+
+Container and object ids are the same in every scene: :data:`SOURCE`, :data:`SINK`,
+:data:`BLOCK`. In the teaching poses both containers stand square to the table with their fronts
+(-x) on the robot's side; these poses keep every grasp of every configuration reachable with
+margin to the joint limits (a shelf turned to face the robot is not: the horizontal hand would
+have to come out low and close to the base). Table of all poses: ``docs/scene.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from executive.perception.layout import default_markers
+from executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
+
+TASKS: tuple[str, ...] = ("crate_to_crate", "shelf_to_crate", "box_to_box")
+SOURCE = "source"
+SINK = "sink"
+BLOCK = "block_1"
+SOURCE_FIRST_MARKER = 0  # markers 0 and 1 on the source's tab
+SINK_FIRST_MARKER = 2  # markers 2 and 3 on the sink's tab
+
+Pose = tuple[float, float, float]  # x (m), y (m), yaw (degrees), world frame
+
+TEACH_SOURCE: Pose = (0.55, -0.28, 0.0)
+TEACH_SINK: Pose = (0.55, 0.28, 0.0)
+TURN_DEG = 45.0
+SHIFT_Y = 0.10
+
+# Task kind -> (source kind, sink kind).
+TASK_KINDS: dict[str, tuple[str, str]] = {
+    "crate_to_crate": ("crate", "crate"),
+    "shelf_to_crate": ("shelf", "crate"),
+    "box_to_box": ("box", "box"),
+}
+
+# Crates and boxes: walls 6 cm high so the Panda hand (20.4 cm across its fingers' axis, longer
+# than the crate) stays above the walls while its pads hold a 4 cm block.
+CRATE_INNER = (0.20, 0.16, 0.06)
+SHELF_INNER = (0.20, 0.26, 0.14)
+SHELF_ELEVATION = 0.10
+SHELF_LIP = 0.015
+# In the shelf the block stands near the front, so the fingers reach it over the lip while the
+# hand stays in front of the shelf; it must be lifted over the lip before it comes out.
+SHELF_BLOCK_OFFSET = (-0.072, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One of the paper's placements: offsets of source and sink from the teaching poses."""
+
+    number: int
+    description: str
+    source: Pose = (0.0, 0.0, 0.0)  # dx, dy (m), dyaw (deg)
+    sink: Pose = (0.0, 0.0, 0.0)
+
+    def poses(self) -> tuple[Pose, Pose]:
+        """Absolute (source, sink) poses: (x, y, yaw_deg) each."""
+        return _offset(TEACH_SOURCE, self.source), _offset(TEACH_SINK, self.sink)
+
+
+CONFIGURATIONS: dict[int, Configuration] = {
+    c.number: c
+    for c in (
+        Configuration(1, "teaching configuration"),
+        Configuration(2, "source turned +45 deg", source=(0.0, 0.0, TURN_DEG)),
+        Configuration(3, "source turned -45 deg", source=(0.0, 0.0, -TURN_DEG)),
+        Configuration(4, "source shifted +10 cm in y", source=(0.0, SHIFT_Y, 0.0)),
+        Configuration(5, "sink turned +45 deg", sink=(0.0, 0.0, TURN_DEG)),
+        Configuration(6, "sink turned -45 deg", sink=(0.0, 0.0, -TURN_DEG)),
+        Configuration(7, "sink shifted +10 cm in y", sink=(0.0, SHIFT_Y, 0.0)),
+        Configuration(8, "source turned +45 deg, sink turned -45 deg", source=(0.0, 0.0, TURN_DEG), sink=(0.0, 0.0, -TURN_DEG)),
+    )
+}
+
+
+def _offset(base: Pose, delta: Pose) -> Pose:
+    return (round(base[0] + delta[0], 6), round(base[1] + delta[1], 6), round(base[2] + delta[2], 6))
+
+
+def configuration(number: int) -> Configuration:
+    try:
+        return CONFIGURATIONS[int(number)]
+    except (KeyError, ValueError):
+        raise SceneError(f"configuration must be one of {sorted(CONFIGURATIONS)}, got {number!r}") from None
+
+
+def container(cid: str, kind: str, pose: Pose, first_marker: int) -> ContainerSpec:
+    """A source or sink of a kind at a pose (x, y, yaw_deg), with its markers placed."""
+    x, y, yaw_deg = pose
+    yaw = float(np.radians(yaw_deg))
+    if kind == "shelf":
+        c = ContainerSpec(cid, "shelf", (x, y, yaw), inner=SHELF_INNER, elevation=SHELF_ELEVATION, lip=SHELF_LIP)
+    elif kind in ("crate", "box"):
+        c = ContainerSpec(cid, kind, (x, y, yaw), inner=CRATE_INNER)
+    else:
+        raise SceneError(f"unknown container kind {kind!r}")
+    c.markers = default_markers(c, first_marker)
+    return c
+
+
+def scene_for(task: str, config: int | None = None, source_pose: Pose | None = None, sink_pose: Pose | None = None) -> Scene:
+    """The scene of a task kind in configuration ``config`` (default 1).
+
+    ``source_pose`` / ``sink_pose`` (x, y, yaw_deg) replace the configuration's placement of
+    that container, as ``--source-pose`` / ``--sink-pose`` do on the command line.
+    """
+    if task not in TASK_KINDS:
+        raise SceneError(f"unknown task {task!r}; tasks are {', '.join(TASKS)}")
+    src_pose, snk_pose = configuration(1 if config is None else config).poses()
+    src_pose = tuple(map(float, source_pose)) if source_pose is not None else src_pose
+    snk_pose = tuple(map(float, sink_pose)) if sink_pose is not None else snk_pose
+    src_kind, snk_kind = TASK_KINDS[task]
+    source = container(SOURCE, src_kind, src_pose, SOURCE_FIRST_MARKER)
+    sink = container(SINK, snk_kind, snk_pose, SINK_FIRST_MARKER)
+    offset = SHELF_BLOCK_OFFSET if src_kind == "shelf" else (0.0, 0.0, 0.0)
+    block = BlockSpec(BLOCK, inside=SOURCE, offset=offset)
+    return Scene([source, sink], [block])
+
+
+def parse_pose(text: str, option: str = "--source-pose") -> Pose:
+    """``"x,y,yaw_deg"`` as given on the command line, with an error naming the option."""
+    try:
+        x, y, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SceneError(f"{option}: expected x,y,yaw_deg (metres, degrees), got {text!r}") from None
+    return (x, y, yaw)
