@@ -1,0 +1,162 @@
+"""The Panda's kinematics: the example-robot-data URDF loaded by pinocchio, reduced to the arm.
+
+The 7 arm joints are the configuration; the two finger joints are locked in the model and the
+finger opening enters only where geometry needs it (:meth:`Panda.T_joint7_finger`).
+
+The TCP is the URDF's ``panda_hand_tcp`` frame: 0.1034 m along the hand's z axis from the hand
+frame (which sits on the flange, turned -45 deg about it). The URDF's fingertip pads ("rubber
+tip" collision boxes) span 0.0944 m to 0.1129 m along that axis with their centre at 0.10365 m,
+so the TCP lies at the pads' centre within 0.3 mm (checked in the tests from the URDF itself).
+TCP axes: z is the approach direction out of the hand, the fingers close along y, x = y cross z.
+
+FK and Jacobians come from pinocchio; nothing here is a hand-written kinematic chain.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
+FINGER_JOINTS: tuple[str, ...] = ("panda_finger_joint1", "panda_finger_joint2")
+TCP_FRAME = "panda_hand_tcp"
+FINGER_LINKS: tuple[str, ...] = ("panda_leftfinger", "panda_rightfinger")
+MAX_OPENING = 0.08  # both finger joints at their 0.04 m upper limit
+
+HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+"""A comfortable posture: elbow up, TCP pointing down about 0.3 m in front of the base.
+
+The IK's nullspace term pulls towards it, and the sim starts there."""
+
+_PACKAGE = "example-robot-data"
+_PANDA_URDF = "share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+
+
+def _share_root() -> Path:
+    """The cmeel prefix example-robot-data installed into (its ``share/`` lives there)."""
+    try:
+        dist = importlib.metadata.distribution(_PACKAGE)
+        for f in dist.files or ():
+            if str(f).endswith("panda_description/urdf/panda.urdf"):
+                urdf = Path(dist.locate_file(f))
+                return urdf.parents[5]  # .../cmeel.prefix
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    # Not installed as a distribution (e.g. a source checkout): try the interpreter's prefix.
+    for base in (Path(sys.prefix), Path(sys.base_prefix)):
+        for cand in base.glob("lib/python*/site-packages/cmeel.prefix"):
+            if (cand / _PANDA_URDF).is_file():
+                return cand
+    raise FileNotFoundError(
+        f"cannot find the Panda URDF: install the {_PACKAGE!r} package (pip install example-robot-data)"
+    )
+
+
+def panda_urdf_path() -> Path:
+    """Path of the Panda URDF shipped by example-robot-data (shared with the sim)."""
+    return _share_root() / _PANDA_URDF
+
+
+def resolve_package_uri(uri: str) -> Path:
+    """File path of a ``package://example-robot-data/...`` URI from the URDF (meshes)."""
+    prefix = "package://example-robot-data/"
+    if not uri.startswith(prefix):
+        raise ValueError(f"unexpected mesh URI {uri!r} (expected {prefix}...)")
+    return _share_root() / "share" / "example-robot-data" / uri[len(prefix):]
+
+
+class Panda:
+    """The arm model: FK, Jacobians and frame placements for a 7-vector of joint positions.
+
+    Holds one pinocchio ``Data``, so an instance is not thread-safe; make one per thread.
+    """
+
+    def __init__(self, urdf: Path | None = None) -> None:
+        self.urdf = Path(urdf) if urdf else panda_urdf_path()
+        self.full = pin.buildModelFromUrdf(str(self.urdf))
+        lock = [self.full.getJointId(n) for n in FINGER_JOINTS]
+        self.model = pin.buildReducedModel(self.full, lock, pin.neutral(self.full))
+        names = tuple(self.model.names[1:])
+        if names != ARM_JOINTS:
+            raise ValueError(f"{self.urdf}: expected arm joints {ARM_JOINTS}, reduced model has {names}")
+        self.data = self.model.createData()
+        self.tcp_id = self.model.getFrameId(TCP_FRAME)
+        self.nq = self.model.nq
+        self.q_min = self.model.lowerPositionLimit.copy()
+        self.q_max = self.model.upperPositionLimit.copy()
+        self._fingers = self._finger_model()
+
+    # --- frames -----------------------------------------------------------------------
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """``T_world_tcp`` at joint positions ``q``."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        return self.data.oMf[self.tcp_id].homogeneous.copy()
+
+    def jacobian(self, q: np.ndarray, world_aligned: bool = True) -> np.ndarray:
+        """The TCP's (6, 7) Jacobian, rows (v, omega).
+
+        ``world_aligned``: twist of the TCP point expressed in world axes; otherwise in TCP axes.
+        """
+        ref = pin.LOCAL_WORLD_ALIGNED if world_aligned else pin.LOCAL
+        return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, float), self.tcp_id, ref).copy()
+
+    def joint_poses(self, q: np.ndarray) -> np.ndarray:
+        """(8, 4, 4): the base (index 0, the world) and the frames of joints 1..7 at ``q``."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, float))
+        return self.joint_poses_from_data()
+
+    def joint_poses_from_data(self) -> np.ndarray:
+        """Like :meth:`joint_poses` for the configuration pinocchio's data was last computed at."""
+        return np.array([o.homogeneous for o in self.data.oMi.tolist()])
+
+    def frame_in_joint(self, frame: str) -> tuple[int, np.ndarray]:
+        """(joint index, ``T_joint_frame``) of a URDF link or frame in the reduced model."""
+        fid = self.model.getFrameId(frame)
+        if fid >= len(self.model.frames):
+            raise KeyError(f"no frame {frame!r} in {self.urdf.name}")
+        f = self.model.frames[fid]
+        return int(f.parentJoint), f.placement.homogeneous.copy()
+
+    @property
+    def T_joint7_tcp(self) -> np.ndarray:
+        return self.frame_in_joint(TCP_FRAME)[1]
+
+    def T_joint7_finger(self, link: str, opening: float) -> np.ndarray:
+        """A finger link's frame in joint 7's frame with the fingers ``opening`` metres apart."""
+        T0, axis = self._fingers[link]
+        T = T0.copy()
+        T[:3, 3] += axis * (0.5 * float(np.clip(opening, 0.0, MAX_OPENING)))
+        return T
+
+    def _finger_model(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Each finger's frame at opening 0 and its direction of travel, in joint 7's frame.
+
+        Read from the full model (finger joints free) by placing the fingers at two openings,
+        so the mounting point and the axis are the URDF's.
+        """
+        data = self.full.createData()
+        j7 = self.full.getJointId("panda_joint7")
+        idx = [self.full.joints[self.full.getJointId(n)].idx_q for n in FINGER_JOINTS]
+        out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        poses = []
+        for half in (0.0, 0.01):
+            q = pin.neutral(self.full)
+            q[idx] = half
+            pin.framesForwardKinematics(self.full, data, q)
+            Tj = data.oMi[j7].inverse()
+            poses.append({ln: (Tj * data.oMf[self.full.getFrameId(ln)]).homogeneous for ln in FINGER_LINKS})
+        for ln in FINGER_LINKS:
+            out[ln] = (poses[0][ln], (poses[1][ln][:3, 3] - poses[0][ln][:3, 3]) / 0.01)
+        return out
+
+
+def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position error in m, orientation error in rad) between arrays of poses (..., 4, 4)."""
+    dp = np.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
+    # trace(Ra^T Rb) is the elementwise product summed: no matrix product needed.
+    c = ((T_a[..., :3, :3] * T_b[..., :3, :3]).sum(axis=(-2, -1)) - 1.0) / 2.0
+    return dp, np.arccos(np.clip(c, -1.0, 1.0))

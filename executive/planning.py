@@ -1,0 +1,45 @@
+"""The step nodes' planner: the world state as a planning scene, then the motion pipeline.
+
+:class:`MotionPlanner` is what :class:`executive.context.StepPlanner` names: it turns the
+observed world (containers where they were located, lids at their observed angles, free blocks
+where they were seen, the block in the gripper attached at its observed grip) into an
+:class:`~executive.motion.collision.PlanningScene`, picks the contacts the step allows, and hands
+the parts to :class:`~executive.motion.planner.Planner` (IK, FCL, ruckig).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from executive import geometry as g
+from executive.context import Plan
+from executive.motion.allowed import allowed_contacts
+from executive.motion.collision import HeldObject, PlanningScene
+from executive.motion.planner import Planner
+from executive.rules import Roles
+from executive.segment import Part
+from executive.world import WorldState
+
+
+def planning_scene(world: WorldState) -> PlanningScene:
+    """What the planner must not hit, as the world state knows it now."""
+    held = None
+    holding = world.robot.holding
+    if holding is not None:
+        b = world.blocks[holding]
+        held = HeldObject(b.id, tuple(0.5 * s for s in b.size), g.inverse(world.robot.T_world_tcp) @ b.T_world)
+    lids = {c.id: c.lid_angle for c in world.containers.values() if c.lid_angle is not None}
+    blocks = {b.id: b.T_world for b in world.blocks.values() if b.id != holding}
+    return PlanningScene.from_scene(world.scene, lids, blocks, held, finger_opening=world.robot.gripper_width)
+
+
+class MotionPlanner:
+    """Plans a step's parts against the observed world; raises ``PlanningError`` when it cannot."""
+
+    def __init__(self, planner: Planner | None = None) -> None:
+        self.planner = planner or Planner()
+
+    def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> Plan:
+        allowed = allowed_contacts(step, roles.source or "", roles.sink or "", roles.object)
+        p = self.planner.plan(step, parts, q_start, planning_scene(world), allowed)
+        return Plan(p.items, p.ms.get("total", 0.0), {**p.ms, **p.deviation})

@@ -1,0 +1,208 @@
+"""Collision model: planted collisions are found, clear paths pass, thin walls between samples are caught."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from executive import geometry as g
+from executive.motion.allowed import NONE, AllowedContacts, allowed_contacts
+from executive.motion.collision import CollisionChecker, HeldObject, Motion, PlanningScene, urdf_collision_geoms
+from executive.motion.ik import PathIK, waypoints
+from executive.motion.kinematics import HOME, Panda
+from executive.motion.timing import TimeParametrizer
+from executive.scene import BlockSpec, BoxPart, ContainerSpec, Scene
+
+
+@pytest.fixture(scope="module")
+def panda() -> Panda:
+    return Panda()
+
+
+@pytest.fixture(scope="module")
+def checker(panda) -> CollisionChecker:
+    return CollisionChecker(panda)
+
+
+@pytest.fixture(scope="module")
+def ik(panda) -> PathIK:
+    return PathIK(panda)
+
+
+def tcp_down(panda: Panda, p) -> np.ndarray:
+    return g.transform(panda.fk(HOME)[:3, :3], np.asarray(p, float))
+
+
+def test_geometry_is_placed_like_pinocchios_geometry_model(panda, checker):
+    # pinocchio reads the same URDF collision elements independently: placements must agree.
+    gm = pin.buildGeomFromUrdf(panda.full, str(panda.urdf), pin.COLLISION, package_dirs=[str(panda.urdf.parents[4])])
+    gd = gm.createData()
+    data = panda.full.createData()
+    world = checker.compile(PlanningScene([], finger_opening=0.05), NONE)
+    q = HOME + np.array([0.3, -0.2, 0.1, 0.3, -0.4, 0.2, 0.5])
+    pin.forwardKinematics(panda.full, data, np.concatenate([q, [0.025, 0.025]]))
+    pin.updateGeometryPlacements(panda.full, data, gm, gd)
+    joints = panda.joint_poses(q)
+    ours = {}
+    for b in world.bodies:
+        for k, Tg in enumerate(joints[b.joint] @ b.T_joint_geoms):
+            ours[f"{b.name}_{k}"] = Tg
+    for i, obj in enumerate(gm.geometryObjects):
+        assert np.allclose(ours[obj.name], gd.oMg[i].homogeneous, atol=1e-9), obj.name
+
+
+def test_bounding_spheres_contain_the_geometry(panda, checker):
+    world = checker.compile(PlanningScene([], held=HeldObject("b", (0.02, 0.03, 0.05), np.eye(4))), NONE)
+    for b in world.bodies:
+        for gm, Tg in zip(b.geoms, b.T_joint_geoms):
+            pts = (Tg[:3, :3] @ gm.points.T).T + Tg[:3, 3]
+            assert np.all(np.linalg.norm(pts - b.centre[:3], axis=1) <= b.radius + 1e-9), b.name
+            # Every point of the convex piece (vertices and points along its edges) is in a fine sphere.
+            a, c = pts[gm.edges[:, 0]], pts[gm.edges[:, 1]]
+            samples = np.concatenate([a + f * (c - a) for f in np.linspace(0, 1, 7)])
+            gap = np.linalg.norm(samples[:, None] - b.sphere_c[None, :, :3], axis=2) - b.sphere_r[None]
+            assert np.all(gap.min(axis=1) <= 1e-9), b.name
+
+
+def test_urdf_meshes_become_convex_hulls_and_fingers_boxes(panda):
+    geoms = urdf_collision_geoms(panda.urdf)
+    assert len(geoms["panda_link3"]) == 1 and len(geoms["panda_leftfinger"]) == 4
+    assert type(geoms["panda_link3"][0].shape).__name__ == "Convex"
+    assert type(geoms["panda_leftfinger"][0].shape).__name__ == "Box"
+
+
+def wall_through(point: np.ndarray, height: float = 1.2) -> Scene:
+    """A tall crate whose left wall's centre is at ``point`` (x, y); the wall spans z 0..height."""
+    c = ContainerSpec("crate_a", "crate", (0.0, 0.0, 0.0), inner=(0.2, 0.16, height), tab=0.0)
+    wall = next(p for p in c.parts() if p.name == "crate_a/wall_left")
+    off = wall.T[:3, 3]
+    c.pose = (float(point[0] - off[0]), float(point[1] - off[1]), 0.0)
+    return Scene([c], [])
+
+
+def test_planted_link_against_crate_wall_is_found(panda, checker):
+    q = HOME + np.array([0.0, 0.3, 0.0, 0.4, 0.0, 0.0, 0.0])
+    p6 = panda.joint_poses(q)[6][:3, 3]  # panda_link6's origin (the wrist), inside the wall's height
+    world = checker.compile(PlanningScene.from_scene(wall_through(p6)), NONE)
+    hits = checker.check_config(q, world)
+    pairs = {(h.body, h.obstacle) for h in hits}
+    assert ("panda_link6", "crate_a/wall_left") in pairs
+    assert all(h.distance < checker.clearance for h in hits)
+    # And the same configuration away from the wall is clear.
+    far = checker.compile(PlanningScene.from_scene(wall_through(p6 + np.array([0.0, 0.6, 0.0]))), NONE)
+    assert checker.check_config(q, far) == []
+
+
+def test_planted_held_object_against_shelf_board_is_found(panda, checker, ik):
+    shelf = ContainerSpec("shelf_a", "shelf", (0.55, 0.0, 0.0), inner=(0.2, 0.26, 0.14), elevation=0.1, lip=0.015)
+    board = next(p for p in shelf.parts() if p.role == "board")
+    top = (shelf.T_world @ board.T)[2, 3] + board.half[2]
+    # The TCP 3 cm above the board, holding a 12 cm tall block by its middle: the block's lower
+    # half reaches through the board, the fingertips (9.5 mm below the TCP) stay clear of it.
+    q = ik.solve_pose(tcp_down(panda, [0.55, 0.0, top + 0.03]), HOME)
+    held = HeldObject("block_1", (0.02, 0.02, 0.06), np.eye(4))
+    world = checker.compile(PlanningScene.from_scene(Scene([shelf], []), held=held), NONE)
+    hits = checker.check_config(q, world)
+    assert ("block_1", "shelf_a/board") in {(h.body, h.obstacle) for h in hits}
+    assert not any(h.body.startswith("panda_") for h in hits)
+    # Without the held object the same configuration is clear.
+    empty = checker.compile(PlanningScene.from_scene(Scene([shelf], [])), NONE)
+    assert checker.check_config(q, empty) == []
+
+
+def crate_scene() -> Scene:
+    return Scene([ContainerSpec("crate_a", "crate", (0.5, -0.25, np.pi / 2), inner=(0.2, 0.16, 0.06))],
+                 [BlockSpec("block_1", inside="crate_a")])
+
+
+def approach_path(panda: Panda, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    c = scene.container("crate_a")
+    T_home = panda.fk(HOME)
+    t = np.arange(251) / 100.0
+    u = t / 2.5
+    T = np.repeat(T_home[None], len(t), axis=0)
+    sxy = np.clip(u / 0.65, 0, 1) ** 3 * (10 - 15 * np.clip(u / 0.65, 0, 1) + 6 * np.clip(u / 0.65, 0, 1) ** 2)
+    uz = np.clip((u - 0.2) / 0.8, 0, 1)
+    sz = uz ** 3 * (10 - 15 * uz + 6 * uz * uz)
+    goal = np.array([c.pose[0], c.pose[1], c.floor_z + 0.03])
+    T[:, :2, 3] = T_home[:2, 3] + sxy[:, None] * (goal[:2] - T_home[:2, 3])
+    T[:, 2, 3] = T_home[2, 3] + sz * (goal[2] - T_home[2, 3])
+    return t, T
+
+
+def test_clear_path_into_a_crate_passes(panda, checker, ik):
+    scene = crate_scene()
+    t, T = approach_path(panda, scene)
+    res = ik.solve(*waypoints(t, T, ik.opt), HOME)
+    allowed = allowed_contacts("approach", "crate_a", "crate_b", "block_1")
+    world = checker.compile(PlanningScene.from_scene(scene), allowed)
+    timed = TimeParametrizer().follow(res.t, res.q, res.T_tcp)
+    tr = timed.trajectory
+    motion = Motion.sampled(res.q, timed.tv, tr.t, tr.q, tr.dq, timed.waypoint_times, TimeParametrizer().limits.ddq)
+    assert checker.check_path(motion, res.joints, world) is None
+    assert checker.check_path(Motion.linear(res.q), res.joints, world) is None
+    # Fingers closed to the block's width around it: without the allowed contacts, a collision.
+    closed = PlanningScene.from_scene(scene, finger_opening=0.04)
+    assert checker.check_path(Motion.linear(res.q), res.joints, checker.compile(closed, allowed)) is None
+    hit = checker.check_path(Motion.linear(res.q), res.joints, checker.compile(closed, NONE))
+    assert hit is not None and hit.obstacle == "block_1" and hit.body.startswith("panda_")
+
+
+def test_motion_through_a_thin_wall_between_clear_samples_is_caught(panda, checker, ik):
+    qa = ik.solve_pose(tcp_down(panda, [0.5, -0.2, 0.3]), HOME)
+    qb = ik.solve_pose(tcp_down(panda, [0.5, 0.2, 0.3]), qa)
+    wall = BoxPart("wall/thin", (0.1, 0.0015, 0.1), g.transform(p=[0.5, 0.0, 0.3]), "wall")
+    world = checker.compile(PlanningScene([wall]), NONE)
+    assert checker.check_config(qa, world) == [] and checker.check_config(qb, world) == []
+    q = np.array([qa, qb])
+    joints = np.array([panda.joint_poses(x) for x in q])
+    hit = checker.check_path(Motion.linear(q), joints, world)
+    assert hit is not None and hit.between and hit.sample == 0 and hit.obstacle == "wall/thin"
+    # The same through the timed trajectory the robot would execute.
+    tp = TimeParametrizer()
+    timed = tp.follow(np.array([0.0, 1.0]), q)
+    tr = timed.trajectory
+    motion = Motion.sampled(q, timed.tv, tr.t, tr.q, tr.dq, timed.waypoint_times, tp.limits.ddq)
+    hit = checker.check_path(motion, joints, world)
+    assert hit is not None and hit.between and hit.obstacle == "wall/thin"
+
+
+def test_allowed_contacts_per_step():
+    a = allowed_contacts("approach", "src", "snk", "b1")
+    assert a.allows("panda_leftfinger", "b1") and a.allows("panda_hand", "b1")
+    assert not a.allows("panda_link7", "b1") and not a.allows("held", "src/floor")
+    p = allowed_contacts("pickup", "src", "snk", "b1")
+    assert p.allows("held", "src/floor") and not p.allows("held", "snk/floor")
+    d = allowed_contacts("placedown", "src", "snk", "b1")
+    assert d.allows("held", "snk/floor") and d.allows("panda_rightfinger", "b1")
+    assert allowed_contacts("pre_source", "src", "snk", None).allows("panda_hand", "src/lid")
+    assert allowed_contacts("post_sink", "src", "snk", None).allows("panda_leftfinger", "snk/handle")
+    assert allowed_contacts("move", "src", "snk", "b1") == NONE == allowed_contacts("safemove", "src", "snk", "b1")
+    assert isinstance(allowed_contacts("leave", "src", "snk", "b1"), AllowedContacts)
+    with pytest.raises(ValueError):
+        allowed_contacts("dance", "src", "snk", "b1")
+
+
+def test_planning_scene_from_scene_grasp_and_release():
+    box = ContainerSpec("box_a", "box", (0.5, 0.3, 0.0))
+    scene = Scene([box, ContainerSpec("crate_a", "crate", (0.5, -0.3, 0.0))],
+                  [BlockSpec("b1", inside="crate_a"), BlockSpec("b2", inside="box_a")])
+    closed = PlanningScene.from_scene(scene)
+    opened = PlanningScene.from_scene(scene, lid_angles={"box_a": 1.2})
+    assert {"box_a/lid", "box_a/handle", "table", "b1", "b2"} <= {o.name for o in closed.obstacles}
+    assert not np.allclose(closed.obstacle("box_a/lid").T, opened.obstacle("box_a/lid").T)
+    assert closed.obstacle("b1").role == "block"
+    T_b1 = g.transform(p=[0.5, 0.1, 0.2])
+    moved = PlanningScene.from_scene(scene, block_poses={"b1": T_b1})
+    assert np.allclose(moved.obstacle("b1").T, T_b1)
+    T_tcp = g.transform(p=[0.5, 0.1, 0.21])
+    held = moved.grasp("b1", T_tcp, 0.04)
+    assert held.held.id == "b1" and "b1" not in {o.name for o in held.obstacles}
+    assert np.allclose(T_tcp @ held.held.T_tcp_object, T_b1)
+    T_put = g.transform(p=[0.3, 0.0, 0.11])
+    back = held.release(T_put, 0.08)
+    assert back.held is None and back.finger_opening == 0.08
+    assert np.allclose(back.obstacle("b1").T[:3, 3], [0.3, 0.0, 0.1])
+    skip = PlanningScene.from_scene(scene, held=HeldObject("b2", (0.02, 0.02, 0.02), np.eye(4)))
+    assert "b2" not in {o.name for o in skip.obstacles}

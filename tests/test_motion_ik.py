@@ -1,0 +1,146 @@
+"""IK along Cartesian paths: reach across the table within the bounds, report what is out of reach."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from executive import geometry as g
+from executive.motion.collision import PlanningScene
+from executive.motion.ik import IKError, IKOptions, PathIK, waypoints
+from executive.motion.kinematics import HOME, Panda, pose_error
+from executive.motion.planner import Planner, PlanningError
+from executive.motion.allowed import NONE
+from executive.scene import Scene
+from executive.segment import CartesianPath
+
+POS_TOL, ORI_TOL = 1e-3, np.radians(0.5)
+
+
+@pytest.fixture(scope="module")
+def panda() -> Panda:
+    return Panda()
+
+
+@pytest.fixture(scope="module")
+def ik(panda) -> PathIK:
+    return PathIK(panda)
+
+
+def line(T0: np.ndarray, T1: np.ndarray, duration: float = 2.0, rate: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+    """A minimum-jerk straight line with a yaw turn about world z from pose T0 to T1."""
+    t = np.arange(int(duration * rate) + 1) / rate
+    u = t / duration
+    s = u ** 3 * (10 - 15 * u + 6 * u * u)
+    yaw = np.arctan2(T1[1, 0], T1[0, 0]) - np.arctan2(T0[1, 0], T0[0, 0])
+    T = np.repeat(T0[None], len(t), axis=0)
+    T[:, :3, 3] = T0[:3, 3] + s[:, None] * (T1[:3, 3] - T0[:3, 3])
+    for i, si in enumerate(s):
+        T[i, :3, :3] = g.rot_z(si * yaw) @ T0[:3, :3]
+    return t, T
+
+
+def table_targets(panda: Panda) -> list[np.ndarray]:
+    """TCP-down poses over the table area in front of the robot, with different yaws."""
+    R0 = panda.fk(HOME)[:3, :3]
+    out = []
+    for x in (0.35, 0.5, 0.65):
+        for y in (-0.35, 0.0, 0.35):
+            for z in (0.05, 0.25):
+                for yaw in (-0.6, 0.6):
+                    out.append(g.transform(g.rot_z(yaw) @ R0, np.array([x, y, z])))
+    return out
+
+
+def test_ik_reaches_the_table_area_along_paths_within_the_bounds(panda, ik):
+    T_home = panda.fk(HOME)
+    for T_goal in table_targets(panda):
+        t, T = line(T_home, T_goal)
+        tw, Tw = waypoints(t, T, ik.opt)
+        res = ik.solve(tw, Tw, HOME)
+        dp, da = pose_error(np.array([panda.fk(q) for q in res.q]), Tw)
+        assert dp.max() < POS_TOL and da.max() < ORI_TOL
+        assert np.all(res.q >= ik.lo - 1e-9) and np.all(res.q <= ik.hi + 1e-9)
+        assert np.abs(np.diff(res.q, axis=0)).max() <= ik.opt.max_joint_step
+        assert np.allclose(res.q[0], HOME)
+
+
+def test_single_poses_across_the_table(panda, ik):
+    for T_goal in table_targets(panda):
+        q = ik.solve_pose(T_goal, HOME)
+        dp, da = pose_error(panda.fk(q), T_goal)
+        assert dp < POS_TOL and da < ORI_TOL
+
+
+def test_waypoints_are_evenly_spaced_and_keep_the_ends(panda):
+    opt = IKOptions()
+    t, T = line(panda.fk(HOME), g.transform(panda.fk(HOME)[:3, :3], np.array([0.5, 0.3, 0.1])))
+    tw, Tw = waypoints(t, T, opt)
+    assert np.allclose(Tw[0], T[0]) and np.allclose(Tw[-1], T[-1]) and tw[0] == t[0] and tw[-1] == t[-1]
+    dp, da = pose_error(Tw[1:], Tw[:-1])
+    assert dp.max() <= opt.spacing + 1e-9 and da.max() <= opt.angle_spacing + 1e-9
+    assert np.diff(tw).max() <= opt.max_dt + 1e-9
+    # Even spacing: no waypoint step is much shorter than the rest in the middle of the path.
+    units = np.maximum(dp / opt.spacing, np.diff(tw) / opt.max_dt)
+    assert units.min() > 0.9 * units.max()
+
+
+def test_unreachable_pose_is_reported_with_sample_and_pose(panda, ik):
+    T_home = panda.fk(HOME)
+    far = g.transform(T_home[:3, :3], np.array([1.4, 0.0, 0.3]))  # beyond the arm's 0.85 m reach
+    t, T = line(T_home, far)
+    tw, Tw = waypoints(t, T, ik.opt)
+    with pytest.raises(IKError) as e:
+        ik.solve(tw, Tw, HOME)
+    assert 0 < e.value.sample < len(tw)
+    assert e.value.pose.shape == (4, 4)
+    assert "unreachable" in e.value.reason or "jump" in e.value.reason or "exceeds" in e.value.reason
+
+
+def test_planner_reports_unreachable_with_step_part_sample_pose(panda):
+    T_home = panda.fk(HOME)
+    far = g.transform(T_home[:3, :3], np.array([1.4, 0.0, 0.3]))
+    t, T = line(T_home, far)
+    planner = Planner(panda=panda)
+    scene = PlanningScene.from_scene(Scene([], []))
+    with pytest.raises(PlanningError) as e:
+        planner.plan("approach", [CartesianPath("approach.1", t, T)], HOME, scene, NONE)
+    err = e.value
+    assert err.kind == "unreachable" and err.step == "approach" and err.part == "approach.1"
+    assert 0 < err.sample < len(t)
+    assert err.pose.shape == (4, 4) and err.bodies is None
+    assert err.message.startswith(f"approach: sample {err.sample} of approach.1: ")
+
+
+def test_path_must_start_at_the_tcp(panda, ik):
+    T_home = panda.fk(HOME)
+    T0 = T_home.copy()
+    T0[0, 3] += 0.05
+    t, T = line(T0, T_home)
+    with pytest.raises(IKError) as e:
+        ik.solve(*waypoints(t, T, ik.opt), HOME)
+    assert e.value.sample == 0 and "50.0 mm" in e.value.reason
+
+
+def test_posture_stays_comfortable_when_the_tcp_comes_back(panda, ik):
+    # Out and back: the nullspace term keeps the arm from drifting into another posture.
+    T_home = panda.fk(HOME)
+    T_goal = g.transform(g.rot_z(0.8) @ T_home[:3, :3], np.array([0.55, -0.3, 0.1]))
+    t1, T1 = line(T_home, T_goal)
+    t2, T2 = line(T_goal, T_home)
+    out = ik.solve(*waypoints(t1, T1, ik.opt), HOME)
+    back = ik.solve(*waypoints(t2, T2, ik.opt), out.q[-1])
+    assert np.abs(back.q[-1] - HOME).max() < 0.25
+
+
+def test_coarse_waypoints_take_more_newton_steps_and_stay_within_bounds(panda):
+    coarse = PathIK(panda, options=IKOptions(spacing=0.08, angle_spacing=0.3, max_dt=1.0))
+    T_home = panda.fk(HOME)
+    T_goal = g.transform(g.rot_z(0.6) @ T_home[:3, :3], np.array([0.6, -0.3, 0.1]))
+    t, T = line(T_home, T_goal)
+    tw, Tw = waypoints(t, T, coarse.opt)
+    res = coarse.solve(tw, Tw, HOME)
+    assert res.iterations > len(tw)  # more than one Newton step per waypoint was needed
+    dp, da = pose_error(np.array([panda.fk(q) for q in res.q]), Tw)
+    assert dp.max() < POS_TOL and da.max() < ORI_TOL
+

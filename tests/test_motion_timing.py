@@ -1,0 +1,159 @@
+"""ruckig timing: every sample within the velocity, acceleration and jerk limits; stops come to rest."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import ruckig
+
+from executive import geometry as g
+from executive.motion.ik import PathIK, waypoints
+from executive.motion.kinematics import HOME, Panda
+from executive.motion.limits import DDDQ_MAX, DDQ_MAX, DQ_MAX, Limits
+from executive.motion.timing import TimeParametrizer, stop_trajectory
+from executive.robot import JointTrajectory
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def panda() -> Panda:
+    return Panda()
+
+
+def assert_within(tr: JointTrajectory, lim: Limits, rel: float = 1e-6) -> None:
+    """Velocity, acceleration and jerk within ``lim`` at every sample, by finite differences too."""
+    dt = np.diff(tr.t)[:, None]
+    assert np.all(np.abs(tr.dq) <= lim.dq * (1 + rel) + 1e-9)
+    assert np.all(np.abs(tr.ddq) <= lim.ddq * (1 + rel) + 1e-9)
+    # Finite differences of the samples themselves: positions -> velocity, velocities -> acceleration,
+    # accelerations -> jerk. A limit-respecting motion's difference quotient is a mean over the step.
+    assert np.all(np.abs(np.diff(tr.q, axis=0) / dt) <= lim.dq * (1 + rel) + 1e-9)
+    assert np.all(np.abs(np.diff(tr.dq, axis=0) / dt) <= lim.ddq * (1 + rel) + 1e-9)
+    assert np.all(np.abs(np.diff(tr.ddq, axis=0) / dt) <= lim.dddq * (1 + rel) + 1e-6)
+    # The samples are one consistent motion: positions integrate the velocities.
+    assert np.abs(np.diff(tr.q, axis=0) - 0.5 * (tr.dq[1:] + tr.dq[:-1]) * dt).max() < 1e-5
+
+
+def paths(panda: Panda) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joint waypoint paths: TCP lines from HOME across the table, taught fast (1 s)."""
+    ik = PathIK(panda)
+    T_home = panda.fk(HOME)
+    out = []
+    for goal, yaw in (([0.5, -0.3, 0.1], 0.7), ([0.6, 0.35, 0.3], -0.5), ([0.35, 0.1, 0.05], 0.0)):
+        t = np.arange(101) / 100.0
+        s = t ** 3 * (10 - 15 * t + 6 * t * t)
+        T = np.repeat(T_home[None], len(t), axis=0)
+        T[:, :3, 3] = T_home[:3, 3] + s[:, None] * (np.array(goal) - T_home[:3, 3])
+        for i, si in enumerate(s):
+            T[i, :3, :3] = g.rot_z(si * yaw) @ T_home[:3, :3]
+        res = ik.solve(*waypoints(t, T, ik.opt), HOME)
+        out.append((res.t, res.q, res.T_tcp))
+    return out
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 4.0])
+def test_every_sample_respects_the_limits(panda, speed):
+    tp = TimeParametrizer()
+    for t, q, T_tcp in paths(panda):
+        res = tp.follow(t, q, T_tcp, speed=speed)
+        tr = res.trajectory
+        assert_within(tr, tp.limits)
+        assert np.allclose(np.diff(tr.t), DT, atol=1e-9) or np.diff(tr.t)[:-1].max() < DT + 1e-9
+        assert np.allclose(tr.q[0], q[0]) and np.allclose(tr.q[-1], q[-1])
+        assert np.abs(tr.dq[[0, -1]]).max() == 0.0 and np.abs(tr.ddq[[0, -1]]).max() == 0.0
+        # It passes the waypoints: each lies between the two samples around its time.
+        for k in range(1, len(q) - 1):
+            i = int(np.searchsorted(tr.t, res.waypoint_times[k]))
+            assert np.abs(tr.q[i] - q[k]).max() <= np.abs(tr.dq[i]).max() * DT + 1e-9
+
+
+def test_tcp_stays_below_the_cartesian_limits(panda):
+    tp = TimeParametrizer()
+    for t, q, T_tcp in paths(panda):
+        tr = tp.follow(t, q, T_tcp, speed=4.0).trajectory
+        p = np.array([panda.fk(x)[:3, 3] for x in tr.q[::5]])
+        v = np.linalg.norm(np.diff(p, axis=0), axis=1) / (5 * DT)
+        assert v.max() <= tp.limits.cart_v
+
+
+def test_speed_factor_stretches_the_taught_timing(panda):
+    tp = TimeParametrizer()
+    t, q, T_tcp = paths(panda)[2]
+    t = 4.0 * t  # taught slowly enough that speed 1 is feasible as taught
+    slow = tp.follow(t, q, T_tcp, speed=0.5).trajectory.duration
+    normal = tp.follow(t, q, T_tcp, speed=1.0).trajectory.duration
+    assert normal >= t[-1] - t[0] - 1e-6
+    assert slow == pytest.approx(2.0 * normal, rel=0.05)
+
+
+def test_profiles_sampled_in_numpy_equal_ruckigs_own(panda):
+    tp = TimeParametrizer()
+    t, q, T_tcp = paths(panda)[0]
+    res = tp.follow(t, q, T_tcp)
+    tr, wt = res.trajectory, res.waypoint_times
+    vel, acc = tp._waypoint_states((t - t[0]) * res.time_scale, q, np.zeros(7))
+    otg, inp, traj = ruckig.Ruckig(7), ruckig.InputParameter(7), ruckig.Trajectory(7)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = tp.limits.dq, tp.limits.ddq, tp.limits.dddq
+    inp.synchronization = ruckig.Synchronization.Time
+    for k in (1, len(q) // 2):
+        inp.current_position, inp.current_velocity, inp.current_acceleration = q[k], vel[k], acc[k]
+        inp.target_position, inp.target_velocity, inp.target_acceleration = q[k + 1], vel[k + 1], acc[k + 1]
+        inp.minimum_duration = (t[k + 1] - t[k]) * res.time_scale
+        otg.calculate(inp, traj)
+        for i in np.flatnonzero((tr.t >= wt[k]) & (tr.t < wt[k + 1])):
+            p, v, a = traj.at_time(tr.t[i] - wt[k])
+            assert np.allclose(tr.q[i], p, atol=1e-9) and np.allclose(tr.dq[i], v, atol=1e-8)
+            assert np.allclose(tr.ddq[i], a, atol=1e-6)
+
+
+def test_stop_from_full_speed_comes_to_rest_within_the_limits():
+    lim = Limits()
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        dq = lim.dq * rng.choice([-1.0, 1.0], size=7)  # every joint at its velocity limit
+        # A state within the limits: at full speed the acceleration cannot point further out
+        # (the jerk limit would carry the velocity past its limit before it could turn).
+        ddq = -np.sign(dq) * lim.ddq * rng.uniform(0.0, 0.5, size=7)
+        tr = stop_trajectory(HOME, dq, ddq, lim)
+        assert np.allclose(tr.dq[0], dq) and np.allclose(tr.ddq[0], ddq)
+        assert np.abs(tr.dq[-1]).max() < 1e-9 and np.abs(tr.ddq[-1]).max() < 1e-9
+        assert_within(tr, lim)
+        assert tr.duration < 1.0
+
+
+def test_stop_with_the_published_limits_from_their_full_speed():
+    lim = Limits(margin=1.0)
+    tr = TimeParametrizer(lim).stop(HOME, DQ_MAX.copy(), np.zeros(7))
+    assert np.abs(tr.dq[-1]).max() < 1e-9
+    assert np.all(np.abs(tr.ddq) <= DDQ_MAX + 1e-9)
+    assert np.all(np.abs(np.diff(tr.ddq, axis=0)) / DT <= DDDQ_MAX * (1 + 1e-6))
+
+
+def test_margin_scales_the_published_limits():
+    lim = Limits(margin=0.5)
+    assert np.allclose(lim.dq, 0.5 * DQ_MAX) and np.allclose(lim.dddq, 0.5 * DDDQ_MAX)
+    assert lim.cart_v == pytest.approx(0.85)
+    with pytest.raises(ValueError):
+        Limits(margin=1.5)
+
+
+def test_a_start_faster_than_the_limits_is_braked_first(panda):
+    # A start state outside the velocity limit: ruckig prepends a brake phase, sampled exactly.
+    tp = TimeParametrizer()
+    t, q, T_tcp = paths(panda)[0]
+    dq0 = np.zeros(7)
+    dq0[0] = 1.2 * tp.limits.dq[0]
+    tr = tp.follow(4.0 * t, q, T_tcp, dq0=dq0).trajectory
+    assert np.allclose(tr.dq[0], dq0) and np.allclose(tr.q[0], q[0])
+    assert np.abs(np.diff(tr.q, axis=0) / np.diff(tr.t)[:, None] - 0.5 * (tr.dq[1:] + tr.dq[:-1])).max() < 1e-2
+    later = tr.t > 0.5
+    assert np.all(np.abs(tr.dq[later]) <= tp.limits.dq * (1 + 1e-6))
+    assert np.allclose(tr.q[-1], q[-1]) and np.abs(tr.dq[-1]).max() == 0.0
+
+
+def test_a_state_ruckig_refuses_is_a_timing_error():
+    from executive.motion.timing import TimingError
+
+    with pytest.raises(TimingError):
+        stop_trajectory(HOME, np.full(7, np.nan), np.zeros(7))
