@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str, str, str]] = {
     "plot": ("skills.commands", "add_arguments", "run", "plot demonstrations (paper Figure 2)"),
     "tree": ("executive.commands.tree", "add_arguments", "run", "validate, show and export task trees"),
     "replay": ("executive.commands.replay", "add_arguments", "run", "print a run's transition log as the tree's history"),
-    "perceive": ("executive.perception.commands", "add_perceive_arguments", "run_perceive", "locate sources and sinks from camera images"),
+    "perceive": ("sim.perceive_command", "add_perceive_arguments", "run_perceive", "locate sources and sinks from camera images"),
     "bench": ("executive.commands.bench", "add_arguments", "run", "measure planning and perception speed"),
 }
 

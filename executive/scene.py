@@ -77,7 +77,7 @@ class ContainerSpec:
     elevation: float = 0.0  # shelf: height of the compartment floor's underside above the table
     lip: float = 0.0  # shelf: height of the lip at the front edge of the compartment floor
     capacity: int = 1
-    tab: float = 0.08  # depth of the flat marker tab at the back (+x), lying on the table; 0: none
+    tab: float = 0.12  # depth of the flat marker tab at the back (+x), lying on the table; 0: none
     markers: list[MarkerSpec] = field(default_factory=list)
 
     @property
@@ -191,8 +191,8 @@ class BlockSpec:
 class CameraSpec:
     """A pinhole camera: position, the point it looks at, vertical field of view, resolution."""
 
-    pos: tuple[float, float, float] = (0.45, 0.0, 1.25)
-    target: tuple[float, float, float] = (0.45, 0.0, 0.0)
+    pos: tuple[float, float, float] = (0.55, 0.0, 1.0)
+    target: tuple[float, float, float] = (0.55, 0.0, 0.0)
     up: tuple[float, float, float] = (1.0, 0.0, 0.0)
     fovy_deg: float = 50.0
     width: int = 640
@@ -214,7 +214,8 @@ class CameraSpec:
     def K(self) -> np.ndarray:
         """Intrinsic matrix of the ideal (distortion-free) camera."""
         f = 0.5 * self.height / np.tan(np.radians(self.fovy_deg) / 2)
-        return np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
+        # Pixel centres are at integer coordinates, so the optical centre is at (n - 1) / 2.
+        return np.array([[f, 0, (self.width - 1) / 2], [0, f, (self.height - 1) / 2], [0, 0, 1.0]])
 
 
 @dataclass

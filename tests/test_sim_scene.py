@@ -62,8 +62,9 @@ def test_containers_stay_10_cm_apart_in_every_configuration():
         for k in cfg.CONFIGURATIONS:
             sim = SimRobot.from_scene(cfg.scene_for(task, k), settle=0.0)
             mujoco.mj_forward(sim.model, sim.data)
-            src = {sim.model.geom(p.name).id for p in sim.scene.container(cfg.SOURCE).parts()}
-            snk = {sim.model.geom(p.name).id for p in sim.scene.container(cfg.SINK).parts()}
+            # The marker tabs lie flat on the table (3 mm): nothing passes over them low enough to matter.
+            src = {sim.model.geom(p.name).id for p in sim.scene.container(cfg.SOURCE).parts() if p.role != "tab"}
+            snk = {sim.model.geom(p.name).id for p in sim.scene.container(cfg.SINK).parts() if p.role != "tab"}
             d = sim.data
             for gi in src:
                 for gj in snk:

@@ -8,7 +8,7 @@ import importlib
 # benchmark -> (module, function adding its parser under "bench", function running it)
 BENCHES = {
     "motion": ("executive.motion.bench", "add_arguments", "run"),
-    "perception": ("executive.perception.commands", "add_bench_arguments", "run_bench"),
+    "perception": ("sim.perceive_command", "add_bench_arguments", "run_bench"),
 }
 
 

@@ -1,0 +1,179 @@
+"""One frame's verdict on each container: a planar pose that passed every check, or why not.
+
+Evidence that an estimate is wrong, in the order it is looked for:
+
+1. duplicates: the same marker id twice in one image (a second print in view);
+2. off-plane markers: a marker whose IPPE branch nearest the table's normal still tilts away
+   from it (it lies on an opened lid, is propped up, or is not the registered marker);
+3. disagreeing markers: two markers of one container that place it differently (one printed
+   upside down shows up as a 180 deg disagreement); with three or more, a majority outvotes one;
+4. off-plane board: the container's free 6-DoF pose over all its corners floats above or sinks
+   below the table, or tilts (lifted or propped up), and the planar fit leaves a residual that a
+   container standing on the table would not.
+
+A container none of whose markers is decoded is ``not_seen``; its other verdicts are ``ok`` or
+``rejected``, the reason saying which evidence and how much of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from executive.perception.camera import CameraModel
+from executive.perception.detect import Detection
+from executive.perception.estimate import MarkerView, PlanarFit, Pose2, free_pose, ippe_branches, planar_fit, planar_guess
+from executive.perception.limits import TrustLimits
+from executive.perception.registry import MarkerEntry, MarkerRegistry
+
+FrameStatus = Literal["ok", "not_seen", "rejected"]
+
+
+@dataclass(frozen=True)
+class FrameVerdict:
+    """What one frame says about one container."""
+
+    container: str
+    kind: str
+    status: FrameStatus
+    reason: str = ""
+    pose: Pose2 | None = None
+    cov: np.ndarray | None = None
+    used: tuple[int, ...] = ()  # marker ids the pose rests on
+    missing: tuple[int, ...] = ()  # registered marker ids not seen, or outvoted
+    measures: dict[str, float] = field(default_factory=dict)  # rms_px, height_m, tilt_deg
+
+
+def judge_frame(detections: list[Detection], camera: CameraModel, registry: MarkerRegistry, limits: TrustLimits) -> list[FrameVerdict]:
+    """A verdict for every registered container (markers of unknown ids are ignored)."""
+    by_id: dict[int, list[Detection]] = {}
+    for d in detections:
+        by_id.setdefault(d.id, []).append(d)
+    return [judge_container(cid, kind, registry.of(cid), by_id, camera, limits) for cid, kind in registry.containers.items()]
+
+
+def judge_container(cid: str, kind: str, entries: list[MarkerEntry], by_id: dict[int, list[Detection]], camera: CameraModel, limits: TrustLimits) -> FrameVerdict:
+    """The verdict on one container from the detections of its registered markers."""
+    def verdict(status: FrameStatus, reason: str = "", **kw) -> FrameVerdict:
+        return FrameVerdict(cid, kind, status, reason, **kw)
+
+    if not entries:
+        return verdict("not_seen", "no markers are registered on it")
+    ids = [e.id for e in entries]
+    twice = [i for i in ids if len(by_id.get(i, ())) > 1]
+    if twice:
+        return verdict("rejected", f"marker {twice[0]} seen {len(by_id[twice[0]])} times in one image (a second print of it in view?)")
+    views = [MarkerView(e, by_id[e.id][0].corners) for e in entries if e.id in by_id]
+    missing = tuple(i for i in ids if i not in by_id)
+    if not views:
+        return verdict("not_seen", f"none of its markers ({_ids(ids)}) seen", missing=missing)
+
+    singles, problem = _single_fits(views, camera, limits)
+    if problem:
+        return verdict("rejected", problem, missing=missing)
+    kept, outvoted, disagreement = _consensus(views, singles, limits)
+    if disagreement:
+        return verdict("rejected", disagreement, missing=missing)
+    fit = planar_fit(kept, camera, singles[kept[0].entry.id].pose, limits.sigma_floor_px)
+    problems, measures = _plane_problems(kept, camera, fit, limits)
+    if problems:
+        return verdict("rejected", "; ".join(problems) + " (lifted, tilted, or a marker not where it is registered?)", missing=missing, measures=measures)
+    notes = [f"marker {i} not seen" for i in missing] + [f"marker {i} outvoted by the others" for i in outvoted]
+    return verdict("ok", "; ".join(notes), pose=fit.pose, cov=fit.cov, used=tuple(v.entry.id for v in kept),
+                   missing=missing + outvoted, measures=measures)
+
+
+def _single_fits(views: list[MarkerView], camera: CameraModel, limits: TrustLimits) -> tuple[dict[int, PlanarFit], str]:
+    """Each marker's own planar pose of the container, or the reason one marker cannot be right."""
+    singles: dict[int, PlanarFit] = {}
+    for v in views:
+        start = planar_guess([v], camera)
+        if start is None:
+            return singles, f"marker {v.entry.id} is seen where no ray from the camera meets the table"
+        fit = planar_fit([v], camera, start, limits.sigma_floor_px)
+        tilt = min((b.tilt_deg for b in ippe_branches(v, camera, fit.pose)), default=float("nan"))
+        if not tilt <= limits.max_marker_tilt_deg:
+            return singles, f"marker {v.entry.id} tilts {tilt:.0f} deg away from lying flat as registered (on an open lid? propped up?)"
+        singles[v.entry.id] = fit
+    return singles, ""
+
+
+def _plane_problems(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, limits: TrustLimits) -> tuple[list[str], dict[str, float]]:
+    """How the agreeing markers contradict a container standing on the table (none: ``[]``)."""
+    height, tilt = _off_plane(views, camera, fit)
+    tolerance = max(limits.max_height_m, _height_resolution(views, camera, limits.corner_bias_px))
+    measures = {"rms_px": fit.rms_px, "height_m": height, "tilt_deg": tilt, "height_tolerance_m": tolerance}
+    problems = []
+    if abs(height) > tolerance:
+        problems.append(f"its markers are {abs(height) * 1000:.0f} mm {'above' if height > 0 else 'below'} where a container standing on the table has them")
+    if len(views) >= 2:
+        # A tilt moves markers that sit high up sideways: 3 deg shifts a shelf's top by 13 mm.
+        shift = float(np.mean([v.entry.T[2, 3] for v in views])) * np.sin(np.radians(tilt))
+        if tilt > limits.max_tilt_deg or shift > limits.max_tilt_shift_m:
+            problems.append(f"its markers tilt {tilt:.1f} deg off the table plane"
+                            + (f", which moves them {shift * 1000:.1f} mm sideways" if shift > limits.max_tilt_shift_m else ""))
+    if fit.rms_px > limits.max_rms_px:
+        problems.append(f"its corners miss the table-plane pose by {fit.rms_px:.2f} px RMS (limit {limits.max_rms_px} px)")
+    return problems, measures
+
+
+def _consensus(views: list[MarkerView], singles: dict[int, PlanarFit], limits: TrustLimits) -> tuple[list[MarkerView], tuple[int, ...], str]:
+    """The markers that agree on the container's pose: (kept, outvoted ids, reason if none agree)."""
+    if len(views) == 1:
+        return views, (), ""
+    n = len(views)
+    agree = np.array([[_agree(singles[a.entry.id].pose, singles[b.entry.id].pose, limits) for b in views] for a in views])
+    best = int(np.argmax(agree.sum(axis=1)))
+    if agree[best].all():
+        return views, (), ""
+    if 2 * int(agree[best].sum()) > n:
+        kept = [v for j, v in enumerate(views) if agree[best, j]]
+        return kept, tuple(v.entry.id for j, v in enumerate(views) if not agree[best, j]), ""
+    a, b = views[0], views[int(np.argmin(agree[0]))]
+    dpos, dyaw = _difference(singles[a.entry.id].pose, singles[b.entry.id].pose)
+    return [], (), (f"markers {a.entry.id} and {b.entry.id} disagree by {dyaw:.1f} deg and {dpos * 1000:.0f} mm "
+                    "on where the container stands (one printed upside down, moved, or registered wrong?)")
+
+
+def _difference(p: Pose2, q: Pose2) -> tuple[float, float]:
+    """(distance in m, |yaw difference| in degrees) between two planar poses."""
+    dyaw = float(np.degrees(abs(np.arctan2(np.sin(p[2] - q[2]), np.cos(p[2] - q[2])))))
+    return float(np.hypot(p[0] - q[0], p[1] - q[1])), dyaw
+
+
+def _agree(p: Pose2, q: Pose2, limits: TrustLimits) -> bool:
+    dpos, dyaw = _difference(p, q)
+    return dpos <= limits.agree_pos_m and dyaw <= limits.agree_yaw_deg
+
+
+def _off_plane(views: list[MarkerView], camera: CameraModel, fit: PlanarFit) -> tuple[float, float]:
+    """(mean height of the corners above their registered height in m, tilt in deg) of the free pose."""
+    T = free_pose(views, camera, fit.T_world)
+    if T is None:
+        return float("nan"), float("nan")
+    Q = np.vstack([v.points for v in views])
+    z = (Q @ T[:3, :3].T + T[:3, 3])[:, 2]
+    height = float(np.mean(z - Q[:, 2]))
+    tilt = float(np.degrees(np.arccos(np.clip(T[2, 2], -1.0, 1.0))))
+    return height, tilt
+
+
+def _height_resolution(views: list[MarkerView], camera: CameraModel, bias_px: float) -> float:
+    """The height error a corner bias of ``bias_px`` causes in a free pose of these markers.
+
+    A free pose reads height from the markers' apparent size: a marker ``side`` pixels across
+    at depth ``Z`` whose corners all sit ``bias_px`` too far out looks ``Z * 2 bias / side``
+    nearer (the tilt of the free pose absorbs little of it).
+    """
+    px = np.vstack([v.pixels for v in views])
+    side = float(np.mean([np.linalg.norm(v.pixels - np.roll(v.pixels, 1, axis=0), axis=1).mean() for v in views]))
+    Q = np.vstack([v.points for v in views])
+    T_cw = camera.T_camera_world
+    depth = float(np.nanmean(camera.intersect_heights(px, Q[:, 2]) @ T_cw[2, :3] + T_cw[2, 3]))
+    return depth * 2.0 * bias_px / max(side, 1.0)
+
+
+def _ids(ids: list[int]) -> str:
+    return ", ".join(str(i) for i in ids)

@@ -1,0 +1,90 @@
+"""Finding ArUco markers in an image: ids and sub-pixel corners, nothing about poses yet.
+
+Corner refinement is what makes small markers usable: OpenCV leaves it off by default, and on
+a 45 px marker contour refinement cuts the rotation error from 1.7 deg to 0.4 deg. The default
+here, ``edge``, goes one step further: OpenCV's contour refinement finds the marker, then
+:mod:`executive.perception.edges` moves each corner onto the intersection of the square's
+half-intensity edges, which removes the half-pixel shrink of contour-based corners
+(see docs/perception.md for the measurements).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from executive.perception.edges import refine_corners
+from executive.perception.registry import DICTIONARY
+
+REFINEMENTS = {
+    "edge": cv2.aruco.CORNER_REFINE_CONTOUR,
+    "none": cv2.aruco.CORNER_REFINE_NONE,
+    "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+    "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+    "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+}
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One decoded marker: its id and its corners (4, 2) in pixels, ArUco order.
+
+    The order is clockwise from the printed image's top left (top left, top right, bottom right,
+    bottom left), so a marker printed upside down shows up with its corners rotated, not mirrored.
+    """
+
+    id: int
+    corners: np.ndarray
+    edge_refined: bool = False
+
+
+class MarkerDetector:
+    """An ``ArucoDetector`` set up for small markers seen from above, with corner refinement."""
+
+    def __init__(self, refinement: str = "edge", dictionary: str = DICTIONARY) -> None:
+        if refinement not in REFINEMENTS:
+            raise ValueError(f"unknown corner refinement {refinement!r} (choose from {', '.join(REFINEMENTS)})")
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = REFINEMENTS[refinement]
+        # A marker's corners sit 1 module from its white surround; a small window keeps the
+        # refinement on the marker's own edges at the 25-40 px sizes this setup produces.
+        params.cornerRefinementWinSize = 3
+        params.cornerRefinementMaxIterations = 50
+        params.cornerRefinementMinAccuracy = 0.01
+        self.refinement = refinement
+        self._detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params)
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """All decodable markers of the dictionary in a grey, BGR or RGB(A) image."""
+        gray = to_gray(image)
+        corners, ids, _ = self._detector.detectMarkers(gray)
+        if ids is None:
+            return []
+        found = [Detection(int(i), np.asarray(c, float).reshape(4, 2)) for i, c in zip(ids.ravel(), corners)]
+        if self.refinement != "edge":
+            return found
+        fine = gray.astype(np.float32)  # interpolate intensities without 8-bit rounding
+        out = []
+        for det in found:
+            refined = refine_corners(fine, det.corners)
+            # An edge that cannot be fitted (a finger over it, glare) keeps the contour corners.
+            out.append(det if refined is None else Detection(det.id, refined, edge_refined=True))
+        return out
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """An 8-bit single-channel view of an image (grey, 3- or 4-channel, uint8 or float 0..1)."""
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        scale = 255.0 if img.dtype.kind == "f" and float(np.nanmax(img, initial=0.0)) <= 1.0 else 1.0
+        img = np.clip(img.astype(float) * scale, 0, 255).astype(np.uint8)
+    if img.ndim == 3 and img.shape[2] == 4:
+        img = img[:, :, :3]
+    if img.ndim == 3 and img.shape[2] == 3:
+        # Channel order does not matter for black-and-white markers.
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY)
+    if img.ndim != 2:
+        raise ValueError(f"expected a grey or colour image, got an array of shape {np.asarray(image).shape}")
+    return np.ascontiguousarray(img)

@@ -1,0 +1,160 @@
+"""One frame, one container: its planar pose (x, y, yaw) from the corners of its markers.
+
+A container stands on the table, so its pose has three unknowns, not six. Every registered
+corner has a known height above the table (its z in the container frame does not change when the
+container turns about z), so each detected corner's viewing ray meets its own horizontal plane
+at one point: a closed-form 2D rigid alignment of those points with the registered corners gives
+the first estimate, with no IPPE two-fold ambiguity to resolve. Gauss-Newton on the reprojection
+error in the image then refines (x, y, yaw) over all corners of all the container's markers at
+once (a marker board per container), and its normal matrix gives the covariance.
+
+Per-marker IPPE_SQUARE solutions and a free 6-DoF board pose are computed only as evidence for
+the trust checks (:mod:`executive.perception.checks`): a marker whose both IPPE branches tilt away
+from the table, or a board whose free pose floats above or tilts off the table, contradicts the
+planar model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from executive import geometry as g
+from executive.perception.camera import CameraModel
+from executive.perception.registry import MarkerEntry, marker_corners
+
+Pose2 = tuple[float, float, float]  # x, y (m), yaw (rad)
+
+
+@dataclass(frozen=True)
+class MarkerView:
+    """A detected marker matched with its registry entry: corners in pixels and container frame."""
+
+    entry: MarkerEntry
+    pixels: np.ndarray  # (4, 2), ArUco order
+
+    @property
+    def points(self) -> np.ndarray:
+        return self.entry.corners()
+
+
+@dataclass(frozen=True)
+class PlanarFit:
+    """The least-squares planar pose of a set of marker views and how well it explains them."""
+
+    pose: Pose2
+    cov: np.ndarray  # (3, 3) over (x, y, yaw), from the residuals (floored)
+    residuals: np.ndarray  # (N, 2) pixels, projected minus detected
+    rms_px: float
+
+    @property
+    def T_world(self) -> np.ndarray:
+        return g.planar(*self.pose)
+
+
+@dataclass(frozen=True)
+class IppeBranch:
+    """One of IPPE_SQUARE's two solutions for a marker, and how far it tilts from expectation."""
+
+    T_world_marker: np.ndarray
+    error_px: float  # IPPE's RMS reprojection error of this branch
+    tilt_deg: float  # angle between this branch's face normal and the one the planar pose predicts
+
+
+def _stack(views: list[MarkerView]) -> tuple[np.ndarray, np.ndarray]:
+    return np.vstack([v.points for v in views]), np.vstack([v.pixels for v in views])
+
+
+def planar_guess(views: list[MarkerView], camera: CameraModel) -> Pose2 | None:
+    """Closed-form (x, y, yaw): corner rays cut at their known heights, then 2D Kabsch."""
+    Q, px = _stack(views)
+    P = camera.intersect_heights(px, Q[:, 2])
+    if not np.all(np.isfinite(P)):
+        return None
+    a, b = Q[:, :2], P[:, :2]
+    am, bm = a.mean(axis=0), b.mean(axis=0)
+    H = (a - am).T @ (b - bm)
+    yaw = float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1]))
+    t = bm - g.rot_z(yaw)[:2, :2] @ am
+    return float(t[0]), float(t[1]), yaw
+
+
+def planar_fit(views: list[MarkerView], camera: CameraModel, start: Pose2, sigma_floor_px: float = 0.1, iterations: int = 10) -> PlanarFit:
+    """Gauss-Newton over (x, y, yaw) on the reprojection error of all corners.
+
+    Works in undistorted normalized coordinates scaled by the focal length, so residuals are in
+    (undistorted) pixels. The covariance is ``s^2 (J^T J)^-1`` with ``s`` the residuals' RMS
+    corrected for the three fitted parameters, but never below ``sigma_floor_px``: a perfect
+    render must not claim a perfect pose.
+    """
+    Q, px = _stack(views)
+    obs = camera.normalize(px)
+    f = camera.focal
+    T_cw = camera.T_camera_world
+    R_cw, t_cw = T_cw[:3, :3], T_cw[:3, 3]
+    p = np.array(start, float)
+    for _ in range(iterations):
+        r, J = _residuals(p, Q, obs, R_cw, t_cw, f)
+        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        p += step
+        if np.linalg.norm(step[:2]) < 1e-8 and abs(step[2]) < 1e-8:
+            break
+    r, J = _residuals(p, Q, obs, R_cw, t_cw, f)
+    n = r.size
+    rms = float(np.sqrt(np.mean(r**2)))
+    s = max(float(np.sqrt(np.sum(r**2) / max(n - 3, 1))), sigma_floor_px)
+    cov = s**2 * np.linalg.pinv(J.T @ J)
+    p[2] = float(np.arctan2(np.sin(p[2]), np.cos(p[2])))
+    return PlanarFit((float(p[0]), float(p[1]), float(p[2])), cov, r.reshape(-1, 2), rms)
+
+
+def _residuals(p: np.ndarray, Q: np.ndarray, obs: np.ndarray, R_cw: np.ndarray, t_cw: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel residuals (2N,) of corners Q (container frame) at planar pose p, and d r / d p (2N, 3)."""
+    x, y, yaw = p
+    c, s = np.cos(yaw), np.sin(yaw)
+    rx = c * Q[:, 0] - s * Q[:, 1]
+    ry = s * Q[:, 0] + c * Q[:, 1]
+    Pw = np.column_stack([x + rx, y + ry, Q[:, 2]])
+    Pc = Pw @ R_cw.T + t_cw
+    z = Pc[:, 2]
+    u, v = Pc[:, 0] / z, Pc[:, 1] / z
+    r = f * np.column_stack([u - obs[:, 0], v - obs[:, 1]]).ravel()
+    dPw = np.zeros((len(Q), 3, 3))  # corner, world axis, parameter
+    dPw[:, 0, 0] = 1.0
+    dPw[:, 1, 1] = 1.0
+    dPw[:, 0, 2] = -ry
+    dPw[:, 1, 2] = rx
+    dPc = np.einsum("ij,njk->nik", R_cw, dPw)
+    du = (dPc[:, 0, :] - u[:, None] * dPc[:, 2, :]) / z[:, None]
+    dv = (dPc[:, 1, :] - v[:, None] * dPc[:, 2, :]) / z[:, None]
+    J = f * np.stack([du, dv], axis=1).reshape(-1, 3)
+    return r, J
+
+
+def ippe_branches(view: MarkerView, camera: CameraModel, pose: Pose2) -> list[IppeBranch]:
+    """Both IPPE_SQUARE solutions of one marker, with each one's tilt from the planar prediction."""
+    ok, rvecs, tvecs, errors = cv2.solvePnPGeneric(
+        marker_corners(view.entry.size), view.pixels.reshape(-1, 1, 2), camera.K, camera.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    if not ok:
+        return []
+    expected = (g.planar(*pose) @ view.entry.T)[:3, 2]
+    out = []
+    for rvec, tvec, err in zip(rvecs, tvecs, np.ravel(errors)):
+        T_cm = g.transform(cv2.Rodrigues(rvec)[0], np.ravel(tvec))
+        T_wm = camera.T_world @ T_cm
+        tilt = float(np.degrees(np.arccos(np.clip(T_wm[:3, 2] @ expected, -1.0, 1.0))))
+        out.append(IppeBranch(T_wm, float(err), tilt))
+    return out
+
+
+def free_pose(views: list[MarkerView], camera: CameraModel, start: np.ndarray) -> np.ndarray | None:
+    """The container's unconstrained 6-DoF pose in the world from all its corners (LM from ``start``)."""
+    Q, px = _stack(views)
+    T0 = camera.T_camera_world @ start
+    rvec0, _ = cv2.Rodrigues(T0[:3, :3])
+    ok, rvec, tvec = cv2.solvePnP(Q, px.reshape(-1, 1, 2), camera.K, camera.dist, rvec0.copy(), T0[:3, 3].copy(), useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return None
+    return camera.T_world @ g.transform(cv2.Rodrigues(rvec)[0], np.ravel(tvec))
