@@ -87,14 +87,14 @@ def test_trees_are_found_from_any_directory(tmp_path, monkeypatch):
 
 def test_box_to_box_has_the_full_loop_in_order(registry):
     built = load_tree(trees.path("box_to_box"), registry)
-    assert leaves(built) == FULL_LOOP
+    assert leaves(built) == ["Observe"] + FULL_LOOP  # every task first locates its containers
     built.release()
 
 
 @pytest.mark.parametrize("task", ["crate_to_crate", "shelf_to_crate"])
 def test_crate_and_shelf_trees_have_pick_move_place_safemove(task, registry):
     built = load_tree(trees.path(task), registry)
-    assert leaves(built) == ["Approach", "Pickup", "Move", "Placedown", "Leave", "SafeMove"]
+    assert leaves(built) == ["Observe", "Approach", "Pickup", "Move", "Placedown", "Leave", "SafeMove"]
     built.release()
 
 
@@ -116,10 +116,11 @@ def test_failed_pickup_is_retried_by_reapproaching(registry):
     ctx = SimpleNamespace(scripts={"Pickup": "FS"}, events=[])
     built = load_tree(trees.path("crate_to_crate"), stand_in_registry(registry), ctx, inputs=INPUTS)
     assert built.tick_once() == Status.SUCCESS
-    assert [name for name, _ in ctx.events] == ["Approach", "Pickup", "Approach", "Pickup", "Move",
+    assert [name for name, _ in ctx.events] == ["Observe", "Approach", "Pickup", "Approach", "Pickup", "Move",
                                                 "Placedown", "Leave", "SafeMove"]
-    assert ctx.events[0][1] == {"source": "box_a", "object": "block_1", "skill": "demo_1"}
-    assert ctx.events[4][1] == {"source": "box_a", "sink": "box_b", "object": "block_1", "skill": "demo_1"}
+    assert ctx.events[0][1] == {"source": "box_a", "sink": "box_b"}
+    assert ctx.events[1][1] == {"source": "box_a", "object": "block_1", "skill": "demo_1"}
+    assert ctx.events[5][1] == {"source": "box_a", "sink": "box_b", "object": "block_1", "skill": "demo_1"}
     built.release()
 
 
@@ -127,7 +128,7 @@ def test_second_failed_pickup_fails_the_task(registry):
     ctx = SimpleNamespace(scripts={"Pickup": "F"}, events=[])
     built = load_tree(trees.path("crate_to_crate"), stand_in_registry(registry), ctx, inputs=INPUTS)
     assert built.tick_once() == Status.FAILURE
-    assert [name for name, _ in ctx.events] == ["Approach", "Pickup", "Approach", "Pickup"]
+    assert [name for name, _ in ctx.events] == ["Observe", "Approach", "Pickup", "Approach", "Pickup"]
     built.release()
 
 
@@ -137,7 +138,7 @@ def test_box_to_box_ticks_the_ten_steps_with_their_ports(registry):
     statuses = [built.tick_once() for _ in range(3)]
     assert statuses == [Status.RUNNING, Status.RUNNING, Status.SUCCESS]
     order = [name for name, _ in ctx.events]
-    assert order == FULL_LOOP[:4] + ["Move", "Move", "Move"] + FULL_LOOP[5:]
+    assert order == ["Observe"] + FULL_LOOP[:4] + ["Move", "Move", "Move"] + FULL_LOOP[5:]
     assert dict(ctx.events)["PreSink"] == {"sink": "box_b", "object": "block_1", "skill": "demo_1"}
     assert dict(ctx.events)["SafeMove"] == {"skill": "demo_1"}
     built.release()

@@ -13,6 +13,9 @@
 
   <BehaviorTree ID="BoxToBox">
     <Sequence name="box_to_box">
+      <!-- Locate source and sink first (camera, or the sim's ground truth); a task whose
+           containers are not reliably located does not start. -->
+      <Observe source="{source}" sink="{sink}"/>
       <PreSink sink="{sink}" object="{object}" skill="{skill}"/>
       <PreSource source="{source}" object="{object}" skill="{skill}"/>
       <SubTree ID="Pick" source="{source}" object="{object}" skill="{skill}"/>

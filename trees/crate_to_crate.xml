@@ -11,6 +11,9 @@
 
   <BehaviorTree ID="CrateToCrate">
     <Sequence name="crate_to_crate">
+      <!-- Locate source and sink first (camera, or the sim's ground truth); a task whose
+           containers are not reliably located does not start. -->
+      <Observe source="{source}" sink="{sink}"/>
       <SubTree ID="Pick" source="{source}" object="{object}" skill="{skill}"/>
       <Move source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
       <SubTree ID="Place" sink="{sink}" object="{object}" skill="{skill}"/>

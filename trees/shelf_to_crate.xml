@@ -12,6 +12,9 @@
 
   <BehaviorTree ID="ShelfToCrate">
     <Sequence name="shelf_to_crate">
+      <!-- Locate source and sink first (camera, or the sim's ground truth); a task whose
+           containers are not reliably located does not start. -->
+      <Observe source="{source}" sink="{sink}"/>
       <SubTree ID="Pick" source="{source}" object="{object}" skill="{skill}"/>
       <Move source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
       <SubTree ID="Place" sink="{sink}" object="{object}" skill="{skill}"/>
