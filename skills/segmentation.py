@@ -1,0 +1,414 @@
+"""Cutting a demonstration into the rules of the material handling loop (paper 3.2, 3.3).
+
+The paper's way: the teacher's marks (button presses) start the rules, the grasp of the object
+starts ``pickup`` and its release starts ``leave``. When marks are absent (the paper's future
+work), boundaries are found automatically from the gripper events, the distance of the TCP to
+the source and sink frames, and pronounced minima of the TCP speed. Both are computed whenever
+possible, and :class:`Boundary` reports how far apart they land (samples and mm).
+
+A rule may contain gripper events (opening a lid: reach the handle, grasp, arc, release,
+retreat); :meth:`RuleSpan.pieces` splits it into sub-segments at those events.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Union
+
+import numpy as np
+
+from executive.geometry import quat_conj, quat_log, quat_mul
+from executive.segment import STEP_FRAME, STEPS, Frame
+
+from .demonstration import Demonstration, GripperEvent
+
+TASK_RULES: dict[str, tuple[str, ...]] = {
+    "crate_to_crate": ("approach", "pickup", "move", "placedown", "leave", "safemove"),
+    "shelf_to_crate": ("approach", "pickup", "move", "placedown", "leave", "safemove"),
+    "box_to_box": STEPS,
+}
+"""The rules each task kind is cut into, in loop order (paper 3.2.1 and 3.2.2)."""
+
+ANGULAR_WEIGHT = 0.1
+"""Metres per radian when TCP rotation counts towards speed (a lid arc turns more than it moves)."""
+
+SMOOTH_S = 0.05
+"""Gaussian smoothing (s) of the TCP path before its speed is taken: removes hand tremor (> 5 Hz)."""
+
+REST_FRACTION = 0.05
+"""Speed below this fraction of the demonstration's peak speed (and below 2 cm/s) counts as rest."""
+
+EDGE_REST_S = 0.25
+"""Leading and trailing rest kept at the start of the first and end of the last rule."""
+
+MIN_SAMPLES = 4
+"""Fewest samples a motion can be learned from."""
+
+Source = Literal["mark", "event", "auto"]
+
+
+class SegmentationError(ValueError):
+    """A demonstration that cannot be cut into its task's rules (message says which rule and why)."""
+
+
+@dataclass
+class RuleSpan:
+    """One rule's share of the demonstration: samples ``start``..``end`` (inclusive, shared with
+    the neighbours) and the gripper events in it with their sample indices."""
+
+    step: str
+    frame: Frame
+    start: int
+    end: int
+    events: list[tuple[int, GripperEvent]] = field(default_factory=list)
+
+    def pieces(self) -> list[Union[tuple[int, int], GripperEvent]]:
+        """Sub-segments ``(first, last)`` sample ranges and gripper events, in order.
+
+        A rule that begins with an event (pickup with the grasp, leave with the release) begins
+        with that event; ranges of fewer than :data:`MIN_SAMPLES` samples between events (the robot
+        stands while the gripper acts) are dropped.
+        """
+        out: list[Union[tuple[int, int], GripperEvent]] = []
+        cursor = self.start
+        for index, event in self.events:
+            if index - cursor + 1 >= MIN_SAMPLES:
+                out.append((cursor, index))
+            out.append(event)
+            cursor = max(cursor, index)
+        if self.end - cursor + 1 >= MIN_SAMPLES:
+            out.append((cursor, self.end))
+        return out
+
+
+@dataclass
+class Boundary:
+    """Where rule ``step`` starts: the sample ``index`` used, where it came from (``source``), and
+    the marked and automatic estimates with their offset (auto minus marked) when both exist."""
+
+    step: str
+    index: int
+    source: Source
+    marked: int | None = None
+    auto: int | None = None
+    offset_samples: int | None = None
+    offset_mm: float | None = None
+    offset_s: float | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        return {k: getattr(self, k) for k in ("step", "index", "source", "marked", "auto", "offset_samples", "offset_mm", "offset_s")}
+
+
+@dataclass
+class Segmentation:
+    """The rules of one demonstration, the boundaries between them, and notes on choices made."""
+
+    task_kind: str
+    rules: list[RuleSpan]
+    boundaries: list[Boundary]
+    method: Literal["marked", "auto", "mixed"]
+    notes: list[str] = field(default_factory=list)
+
+    def rule(self, step: str) -> RuleSpan:
+        for r in self.rules:
+            if r.step == step:
+                return r
+        raise KeyError(step)
+
+
+# ---------------------------------------------------------------- signal features
+
+
+@dataclass
+class _Features:
+    """What automatic segmentation looks at, computed once per demonstration."""
+
+    speed: np.ndarray  # smoothed TCP speed (N,), m/s (rotation weighted by ANGULAR_WEIGHT)
+    rest: np.ndarray  # (N,) bool
+    runs: list[tuple[int, int]]  # maximal rest intervals [a, b] inclusive
+    candidates: list[int]  # pronounced speed minima / rest midpoints, sorted
+
+
+def _speed(demo: Demonstration) -> np.ndarray:
+    """TCP speed of the tremor-filtered demonstration, rotation counted via ANGULAR_WEIGHT."""
+    smooth = demo.smoothed(SMOOTH_S)
+    t = demo.t
+    v = np.linalg.norm(np.gradient(smooth.position, t, axis=0), axis=1)
+    q = smooth.quaternion
+    dq = quat_log(quat_mul(quat_conj(q[:-1]), q[1:]))
+    w = np.linalg.norm(dq, axis=1) / np.diff(t)
+    w = np.r_[w[:1], 0.5 * (w[1:] + w[:-1]), w[-1:]]
+    return v + ANGULAR_WEIGHT * w
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    edges = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _features(demo: Demonstration) -> _Features:
+    speed = _speed(demo)
+    peak = float(speed.max())
+    rest = speed < min(REST_FRACTION * peak, 0.02)
+    runs = _runs(rest)
+    rate = demo.rate_hz
+    candidates = [(a + b) // 2 for a, b in runs]
+    # Slow-downs that do not come to rest: a local minimum well below the motion on both sides.
+    half = max(1, int(0.25 * rate))
+    wide = max(2, int(1.0 * rate))
+    n = len(speed)
+    is_min = np.r_[False, (speed[1:-1] <= speed[:-2]) & (speed[1:-1] < speed[2:]), False]
+    for i in np.flatnonzero(is_min & ~rest):
+        lo, hi = max(0, i - half), min(n, i + half + 1)
+        if speed[i] > speed[lo:hi].min():
+            continue
+        left = speed[max(0, i - wide) : i].max(initial=0.0)
+        right = speed[i + 1 : i + 1 + wide].max(initial=0.0)
+        if speed[i] < 0.35 * min(left, right):
+            candidates.append(int(i))
+    return _Features(speed, rest, runs, sorted(set(candidates)))
+
+
+# ---------------------------------------------------------------- events and their roles
+
+
+@dataclass
+class _Events:
+    """The demonstration's gripper events sorted into the rules that own them."""
+
+    index: list[int]  # sample index of each event
+    events: list[GripperEvent]
+    grasp: int  # position in ``events`` of the object grasp
+    release: int  # ... and of the object release
+    owner: dict[str, list[int]]  # pre/post rule -> positions in ``events``
+
+
+def _near(demo: Demonstration, i: int) -> Literal["source", "sink"]:
+    p = demo.position[i]
+    d_src = np.linalg.norm(p - demo.T_world_source[:3, 3])
+    d_snk = np.linalg.norm(p - demo.T_world_sink[:3, 3])
+    return "source" if d_src <= d_snk else "sink"
+
+
+def _classify_events(demo: Demonstration) -> _Events:
+    events = list(demo.events)
+    index = [demo.index_at(e.t) for e in events]
+    transfer = None
+    for g, e in enumerate(events):
+        if e.kind != "grasp" or _near(demo, index[g]) != "source":
+            continue
+        nxt = next((r for r in range(g + 1, len(events)) if events[r].kind in ("release", "open")), None)
+        if nxt is not None and _near(demo, index[nxt]) == "sink":
+            transfer = (g, nxt)
+            break
+    if transfer is None:
+        raise SegmentationError(
+            "no object transfer found: needs a grasp near the source followed by a release near the sink "
+            f"(events: {', '.join(f'{e.kind}@{e.t:.2f}s' for e in events) or 'none'})"
+        )
+    g, r = transfer
+    # Pre/post rules own the grasp-release pairs around the transfer (a lid handle, a lock); an
+    # "open" with nothing held is no rule's work and is left to whichever rule contains it.
+    owner: dict[str, list[int]] = {s: [] for s in ("pre_sink", "pre_source", "post_sink", "post_source")}
+    holding = False
+    for k, e in enumerate(events):
+        if k in (g, r):
+            holding = k == g
+            continue
+        if e.kind == "grasp":
+            holding = True
+        elif not holding:
+            continue
+        else:
+            holding = False
+        side = _near(demo, index[k])
+        owner[("pre_" if k < g else "post_") + side].append(k)
+    return _Events(index, events, g, r, owner)
+
+
+# ---------------------------------------------------------------- automatic boundaries
+
+
+def _dwell(f: _Features, i: int, rate: float) -> tuple[int, int]:
+    """The rest interval around sample ``i`` (the robot stands while the gripper acts)."""
+    reach = int(0.3 * rate)
+    for a, b in f.runs:
+        if a - reach <= i <= b + reach:
+            return min(a, i), max(b, i)
+    return i, i
+
+
+def _first_candidate(f: _Features, lo: int, hi: int) -> int | None:
+    inside = [c for c in f.candidates if lo < c < hi]
+    return inside[0] if inside else None
+
+
+def _last_candidate(f: _Features, lo: int, hi: int) -> int | None:
+    inside = [c for c in f.candidates if lo < c < hi]
+    return inside[-1] if inside else None
+
+
+def _first_of(*options: int | None) -> int | None:
+    """The first option that exists."""
+    return next((o for o in options if o is not None), None)
+
+
+def _slowest(f: _Features, lo: int, hi: int) -> int | None:
+    if hi - lo < 2:
+        return None
+    return lo + 1 + int(np.argmin(f.speed[lo + 1 : hi]))
+
+
+def _auto_boundaries(demo: Demonstration, steps: tuple[str, ...], ev: _Events, f: _Features) -> dict[str, int]:
+    """The automatic start sample of every rule in ``steps``."""
+    rate = demo.rate_hz
+    n = len(demo.t)
+    for step in ("pre_sink", "pre_source", "post_sink", "post_source"):
+        if step in steps and not ev.owner[step]:
+            side = step.split("_")[1]
+            when = "before the object grasp" if step.startswith("pre") else "after the object release"
+            raise SegmentationError(f"auto-segmentation: {step} needs gripper events near the {side} {when}; found none (mark it instead)")
+        if step not in steps and ev.owner[step]:
+            raise SegmentationError(
+                f"auto-segmentation: gripper events near the {step.split('_')[1]} "
+                f"{'before the object grasp' if step.startswith('pre') else 'after the object release'} "
+                f"suggest a {step} rule, which {demo.task.kind} does not have"
+            )
+    dwell = [_dwell(f, i, rate) for i in ev.index]
+    g_idx, r_idx = ev.index[ev.grasp], ev.index[ev.release]
+    between = slice(g_idx, r_idx)
+    peak = g_idx + int(np.argmax(f.speed[between])) if r_idx > g_idx else g_idx
+
+    def first_events(step: str) -> int:
+        """Sample where a rule's own gripper work begins (its first event's dwell)."""
+        if step in ev.owner:
+            return dwell[ev.owner[step][0]][0]
+        return {"approach": dwell[ev.grasp][0], "placedown": dwell[ev.release][0]}.get(step, n - 1)
+
+    def last_events(step: str) -> int:
+        """Sample where a rule's own gripper work ends (its last event's dwell)."""
+        if step in ev.owner:
+            return dwell[ev.owner[step][-1]][1]
+        return {"pickup": dwell[ev.grasp][1], "leave": dwell[ev.release][1]}[step]
+
+    out: dict[str, int] = {}
+    first = steps[0]
+    lead = f.runs[0] if f.runs and f.runs[0][0] == 0 else None
+    out[first] = max(0, lead[1] - int(EDGE_REST_S * rate)) if lead else 0
+    for prev, step in zip(steps, steps[1:]):
+        if step == "pickup":
+            out[step] = g_idx
+        elif step == "leave":
+            out[step] = r_idx
+        elif step == "move":
+            lo = last_events("pickup")
+            out[step] = _first_of(_last_candidate(f, lo, peak), _slowest(f, lo, peak)) or lo
+        elif step == "placedown":
+            hi = first_events("placedown")
+            out[step] = _first_of(_first_candidate(f, peak, hi), _slowest(f, peak, hi)) or hi
+        else:
+            # A rule after a frame-bound rule starts once that rule's retreat has come to rest.
+            lo = last_events(prev)
+            hi = first_events(step)
+            c = _first_of(_first_candidate(f, lo, hi), _slowest(f, lo, hi))
+            if c is None:
+                raise SegmentationError(f"auto-segmentation: no motion between {prev} and {step} (samples {lo}..{hi})")
+            out[step] = c
+    return out
+
+
+# ---------------------------------------------------------------- marked boundaries
+
+
+def _marked_boundaries(demo: Demonstration, steps: tuple[str, ...]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for m in demo.marks:
+        if m.step in steps and m.step not in out:
+            out[m.step] = demo.index_at(m.t)
+    return out
+
+
+def _end_index(demo: Demonstration, f: _Features) -> int:
+    n = len(demo.t)
+    if f.runs and f.runs[-1][1] == n - 1:
+        return min(n - 1, f.runs[-1][0] + int(EDGE_REST_S * demo.rate_hz))
+    return n - 1
+
+
+# ---------------------------------------------------------------- the segmentation
+
+
+def segment(demo: Demonstration, auto: bool = False) -> Segmentation:
+    """Cut ``demo`` into the rules of its task kind.
+
+    ``auto=False`` uses the teacher's marks where present (rule boundaries other than pickup and
+    leave) and falls back to the automatic estimate for a missing mark; ``auto=True`` ignores the
+    marks for cutting (they are still used for the offset report).
+    """
+    kind = demo.task.kind
+    if kind not in TASK_RULES:
+        raise SegmentationError(f"unknown task kind {kind!r} (known: {', '.join(TASK_RULES)})")
+    steps = TASK_RULES[kind]
+    ev = _classify_events(demo)
+    f = _features(demo)
+    notes: list[str] = []
+    marked = _marked_boundaries(demo, steps)
+    try:
+        automatic: dict[str, int] | None = _auto_boundaries(demo, steps, ev, f)
+    except SegmentationError as e:
+        if auto or not marked:
+            raise
+        automatic = None
+        notes.append(f"no automatic estimate: {e}")
+    use_marks = bool(marked) and not auto
+    chosen: list[Boundary] = []
+    for step in steps:
+        m = marked.get(step)
+        a = automatic.get(step) if automatic else None
+        if step == "pickup":
+            index, source = ev.index[ev.grasp], "event"
+        elif step == "leave":
+            index, source = ev.index[ev.release], "event"
+        elif use_marks and m is not None:
+            index, source = m, "mark"
+        elif a is not None:
+            index, source = a, "auto"
+            if use_marks:
+                notes.append(f"{step}: no mark, automatic boundary used")
+        else:
+            raise SegmentationError(f"{step}: no mark and no automatic estimate")
+        b = Boundary(step, index, source, marked=m, auto=a if step not in ("pickup", "leave") else index)
+        if b.marked is not None and b.auto is not None:
+            b.offset_samples = int(b.auto - b.marked)
+            b.offset_mm = float(np.linalg.norm(demo.position[b.auto] - demo.position[b.marked]) * 1000.0)
+            b.offset_s = float(demo.t[b.auto] - demo.t[b.marked])
+        chosen.append(b)
+    end = _end_index(demo, f)
+    for b, nxt in zip(chosen, chosen[1:] + [None]):
+        stop = end if nxt is None else nxt.index
+        if stop <= b.index:
+            what = "the end of the recording" if nxt is None else f"{nxt.step} ({nxt.source} at t={demo.t[nxt.index]:.2f} s)"
+            raise SegmentationError(f"{b.step} ({b.source} at t={demo.t[b.index]:.2f} s) does not start before {what}")
+    rules: list[RuleSpan] = []
+    for k, b in enumerate(chosen):
+        stop = end if k + 1 == len(chosen) else chosen[k + 1].index
+        inside = [
+            (i, e) for i, e in zip(ev.index, ev.events)
+            if b.index <= i < stop or (k + 1 == len(chosen) and i == stop)
+        ]
+        span = RuleSpan(b.step, STEP_FRAME[b.step], b.index, stop, inside)
+        if not any(isinstance(p, tuple) for p in span.pieces()):
+            raise SegmentationError(
+                f"{b.step} (t={demo.t[b.index]:.2f}..{demo.t[stop]:.2f} s) has no motion of at least {MIN_SAMPLES} samples"
+            )
+        rules.append(span)
+    dropped = [e for i, e in zip(ev.index, ev.events) if i < chosen[0].index or i > end]
+    for e in dropped:
+        notes.append(f"{e.kind} at t={e.t:.2f} s lies outside all rules and is ignored")
+    if use_marks:
+        method = "mixed" if any(b.source == "auto" for b in chosen) else "marked"
+    else:
+        method = "auto"
+    return Segmentation(kind, rules, chosen, method, notes)

@@ -1,0 +1,122 @@
+"""Cutting demonstrations into the rules of their task kind, by marks and automatically."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from skills_synth import make_demo, rotated
+
+from executive.geometry import planar
+from executive.segment import STEP_FRAME, STEPS
+from skills.demonstration import Demonstration, GripperEvent
+from skills.segmentation import TASK_RULES, SegmentationError, segment
+
+SIX = ("approach", "pickup", "move", "placedown", "leave", "safemove")
+
+
+@pytest.mark.parametrize("kind, expected", [
+    ("crate_to_crate", SIX), ("shelf_to_crate", SIX), ("box_to_box", STEPS),
+])
+@pytest.mark.parametrize("auto", [False, True])
+def test_rules_of_each_task_kind_with_their_frames(kind: str, expected: tuple[str, ...], auto: bool):
+    demo = make_demo(kind, tremor_mm=0.3, uneven=0.3, seed=4)
+    seg = segment(demo, auto=auto)
+    assert tuple(r.step for r in seg.rules) == expected == TASK_RULES[kind]
+    assert [r.frame for r in seg.rules] == [STEP_FRAME[s] for s in expected]
+    assert seg.method == ("auto" if auto else "marked")
+    # Rules tile the demonstration: each starts where the previous ended.
+    for a, b in zip(seg.rules, seg.rules[1:]):
+        assert a.end == b.start and a.start < a.end
+
+
+def test_pickup_begins_with_the_grasp_and_leave_with_the_release():
+    demo = make_demo("crate_to_crate")
+    seg = segment(demo)
+    pieces = {r.step: r.pieces() for r in seg.rules}
+    assert isinstance(pieces["pickup"][0], GripperEvent) and pieces["pickup"][0].kind == "grasp"
+    assert isinstance(pieces["leave"][0], GripperEvent) and pieces["leave"][0].kind == "release"
+    assert [type(p).__name__ for p in pieces["approach"]] == ["tuple"]
+    grasp = next(e for e in demo.events if e.kind == "grasp")
+    assert seg.rule("pickup").start == demo.index_at(grasp.t) == seg.rule("approach").end
+
+
+def test_lid_rules_are_split_into_sub_segments_at_gripper_events():
+    seg = segment(make_demo("box_to_box"))
+    for step in ("pre_sink", "pre_source", "post_sink", "post_source"):
+        kinds = [p.kind if isinstance(p, GripperEvent) else "motion" for p in seg.rule(step).pieces()]
+        assert kinds == ["motion", "grasp", "motion", "release", "motion"], step
+        (a, b), _, (c, d), _, (e, f) = seg.rule(step).pieces()
+        assert a == seg.rule(step).start and b == c and d == e and f == seg.rule(step).end
+
+
+@pytest.mark.parametrize("kind", ["crate_to_crate", "shelf_to_crate", "box_to_box"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_automatic_boundaries_land_near_the_true_ones(kind: str, seed: int):
+    demo = make_demo(kind, tremor_mm=0.3, uneven=0.35, seed=seed, marks=False)
+    seg = segment(demo)
+    assert seg.method == "auto"
+    truth = demo.metadata["true_starts"]
+    for b in seg.boundaries:
+        true_index = demo.index_at(truth[b.step])
+        offset_s = abs(demo.t[b.index] - demo.t[true_index])
+        offset_mm = np.linalg.norm(demo.position[b.index] - demo.position[true_index]) * 1000.0
+        # Rule starts lie in the teacher's pauses; the estimate is the pause's middle.
+        assert offset_s < 0.4 and offset_mm < 5.0, (b.step, offset_s, offset_mm)
+
+
+def test_offsets_between_automatic_and_marked_boundaries_are_reported():
+    demo = make_demo("crate_to_crate", tremor_mm=0.3, seed=2, mark_delay=0.05)
+    seg = segment(demo)
+    by_step = {b.step: b for b in seg.boundaries}
+    for step in ("approach", "move", "placedown", "safemove"):
+        b = by_step[step]
+        assert b.source == "mark" and b.marked is not None and b.auto is not None
+        assert b.offset_samples == b.auto - b.marked
+        assert b.offset_mm == pytest.approx(np.linalg.norm(demo.position[b.auto] - demo.position[b.marked]) * 1000)
+        assert abs(b.offset_samples) < 40 and b.offset_mm < 5.0
+    assert by_step["pickup"].source == "event" and by_step["pickup"].offset_samples is None
+
+
+def test_missing_mark_falls_back_to_the_automatic_boundary():
+    demo = make_demo("shelf_to_crate")
+    demo.marks = [m for m in demo.marks if m.step != "placedown"]
+    seg = segment(demo)
+    assert seg.method == "mixed"
+    assert {b.step: b.source for b in seg.boundaries}["placedown"] == "auto"
+    assert any("placedown: no mark" in n for n in seg.notes)
+
+
+def test_segmentation_is_done_in_the_container_frames():
+    """Turning and moving both containers does not change the cut (distances are to the frames)."""
+    base = segment(make_demo("box_to_box", marks=False))
+    moved = make_demo("box_to_box", T_source=rotated(planar(0.6, -0.2, 0.0), np.radians(40)),
+                      T_sink=planar(0.45, 0.3, np.radians(-30)), marks=False)
+    seg = segment(moved)
+    assert [r.step for r in seg.rules] == [r.step for r in base.rules]
+
+
+def test_errors_name_the_problem():
+    demo = make_demo("crate_to_crate")
+    bad_kind = make_demo("crate_to_crate")
+    object.__setattr__(bad_kind.task, "kind", "juggling")
+    with pytest.raises(SegmentationError, match="unknown task kind 'juggling'"):
+        segment(bad_kind)
+    no_events = make_demo("crate_to_crate")
+    no_events.events = []
+    with pytest.raises(SegmentationError, match="no object transfer found"):
+        segment(no_events)
+    lidless = make_demo("box_to_box", marks=False)
+    lidless.events = [e for e in lidless.events if 15.0 < e.t < 27.0]  # only the object's grasp/release
+    with pytest.raises(SegmentationError, match="pre_sink needs gripper events near the sink"):
+        segment(lidless)
+    late = make_demo("crate_to_crate")
+    late.marks = [m if m.step != "move" else type(m)(demo.t[-1] - 0.1, "move") for m in late.marks]
+    with pytest.raises(SegmentationError, match="does not start before"):
+        segment(late)
+
+
+def test_wrong_rules_for_the_task_kind_are_rejected_automatically():
+    demo = make_demo("box_to_box", marks=False)
+    as_crate = Demonstration(**{**demo.__dict__, "task": type(demo.task)(**{**demo.task.__dict__, "kind": "crate_to_crate"})})
+    with pytest.raises(SegmentationError, match="suggest a pre_sink rule, which crate_to_crate does not have"):
+        segment(as_crate)
