@@ -20,6 +20,11 @@ from executive.rules import Roles
 from executive.segment import Part
 from executive.world import WorldState
 
+CLEARANCE = 0.003
+"""m: how close the planned robot may come to anything it is not allowed to touch. Below the
+teacher's own margins (a demonstrated grasp passes crate walls at about 5 mm), above the sim's
+tracking error (0.02 mm) and the perception error measured in the sim (0.2 mm)."""
+
 
 def planning_scene(world: WorldState) -> PlanningScene:
     """What the planner must not hit, as the world state knows it now."""
@@ -37,7 +42,7 @@ class MotionPlanner:
     """Plans a step's parts against the observed world; raises ``PlanningError`` when it cannot."""
 
     def __init__(self, planner: Planner | None = None) -> None:
-        self.planner = planner or Planner()
+        self.planner = planner or Planner(clearance=CLEARANCE)
 
     def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> Plan:
         allowed = allowed_contacts(step, roles.source or "", roles.sink or "", roles.object)
