@@ -41,13 +41,18 @@ class TransitionLog:
     def record(self, root: py_trees.behaviour.Behaviour, t: float, world: WorldState, note: str = "") -> None:
         """Compare every node's status with the previous tick and log the changes."""
         boundary = False
+        starts, ends = [], []
         for path, node in _walk(root):
             old = self._last.get(id(node), Status.INVALID)
             if node.status != old:
-                self._write({"t": round(t, 4), "node": path, "from": old.name, "to": node.status.name,
-                             "feedback": node.feedback_message})
+                entry = {"t": round(t, 4), "node": path, "from": old.name, "to": node.status.name,
+                         "feedback": node.feedback_message}
+                (ends if node.status in (Status.SUCCESS, Status.FAILURE) else starts).append(entry)
                 self._last[id(node)] = node.status
                 boundary |= hasattr(node, "step")
+        # Parents start before their children and finish after them, as a reader expects.
+        for entry in starts + ends[::-1]:
+            self._write(entry)
         if boundary or note:
             self._write({"t": round(t, 4), "world": world.snapshot(), **({"note": note} if note else {})})
 
