@@ -14,19 +14,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 import py_trees
 from py_trees.common import Status
 
 from executive.world import WorldState
-
-
-def _walk(node: py_trees.behaviour.Behaviour, prefix: str = "") -> Iterator[tuple[str, py_trees.behaviour.Behaviour]]:
-    path = f"{prefix}/{node.name}"
-    yield path, node
-    for child in node.children:
-        yield from _walk(child, path)
 
 
 class TransitionLog:
@@ -40,19 +33,28 @@ class TransitionLog:
 
     def record(self, root: py_trees.behaviour.Behaviour, t: float, world: WorldState, note: str = "") -> None:
         """Compare every node's status with the previous tick and log the changes."""
-        boundary = False
-        starts, ends = [], []
-        for path, node in _walk(root):
+        changes: list[tuple[py_trees.behaviour.Behaviour, dict]] = []
+
+        # Depth first: a node's start is written on the way down, its end on the way up, so an
+        # earlier sibling finishes before a later one starts and children before their parent.
+        def visit(node: py_trees.behaviour.Behaviour, path: str) -> None:
             old = self._last.get(id(node), Status.INVALID)
-            if node.status != old:
-                entry = {"t": round(t, 4), "node": path, "from": old.name, "to": node.status.name,
-                         "feedback": node.feedback_message}
-                (ends if node.status in (Status.SUCCESS, Status.FAILURE) else starts).append(entry)
-                self._last[id(node)] = node.status
-                boundary |= hasattr(node, "step")
-        # Parents start before their children and finish after them, as a reader expects.
-        for entry in starts + ends[::-1]:
+            changed = node.status != old
+            entry = {"t": round(t, 4), "node": path, "from": old.name, "to": node.status.name,
+                     "feedback": node.feedback_message}
+            terminal = node.status in (Status.SUCCESS, Status.FAILURE)
+            if changed and not terminal:
+                changes.append((node, entry))
+            for child in node.children:
+                visit(child, f"{path}/{child.name}")
+            if changed and terminal:
+                changes.append((node, entry))
+            self._last[id(node)] = node.status
+
+        visit(root, f"/{root.name}")
+        for _, entry in changes:
             self._write(entry)
+        boundary = any(hasattr(node, "step") for node, _ in changes)
         if boundary or note:
             self._write({"t": round(t, 4), "world": world.snapshot(), **({"note": note} if note else {})})
 
