@@ -56,6 +56,7 @@ class RunReport:
     ticks: int = 0
     overruns: int = 0
     wall_s: float = 0.0
+    joint_travel_rad: float = 0.0  # summed joint motion of the arm over the run (0: nothing moved)
     log: str | None = None
 
     def as_dict(self) -> dict:
@@ -123,7 +124,14 @@ def reproduce(
     built = load_tree(trees.path(task), default_registry(), ctx,
                       inputs={"source": SOURCE, "sink": SINK, "object": BLOCK, "skill": skill})
     log = TransitionLog(log_path)
-    hooks: list[Callable[[int], None]] = [h for h in (on_tick,) if h]
+    travel = [0.0, sim.joint_positions()]
+
+    def measure_travel(_: int) -> None:
+        q = sim.joint_positions()
+        travel[0] += float(np.sum(np.abs(q - travel[1])))
+        travel[1] = q
+
+    hooks: list[Callable[[int], None]] = [measure_travel] + [h for h in (on_tick,) if h]
     if watch:
         hooks.append(_Watch(built))
     writer = None
@@ -135,7 +143,7 @@ def reproduce(
         hooks.append(lambda k: writer.add_sim(sim) if k % every == 0 else None)
     try:
         result = TickLoop(built.root, ctx, RATE_HZ, log=log,
-                          on_tick=(lambda k: [h(k) for h in hooks]) if hooks else None).run(timeout_s=timeout_s)
+                          on_tick=lambda k: [h(k) for h in hooks]).run(timeout_s=timeout_s)
         # Let the block come to rest before the judge looks.
         clock.sleep_until(clock.now() + 0.3)
     finally:
@@ -162,5 +170,5 @@ def reproduce(
         duration_s=round(result.duration_s, 3),
         block_pose=[round(float(v), 4) for v in obs.blocks[BLOCK][:3, 3]] + [round(float(np.degrees(g.planar_of(obs.blocks[BLOCK])[2])), 1)],
         reasons=reasons, tree_status=result.status.name, ticks=result.ticks, overruns=result.overruns,
-        wall_s=round(time.perf_counter() - wall0, 2), log=str(log_path) if log_path else None,
+        wall_s=round(time.perf_counter() - wall0, 2), joint_travel_rad=round(travel[0], 4), log=str(log_path) if log_path else None,
     )

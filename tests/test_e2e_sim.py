@@ -1,0 +1,82 @@
+"""End to end in the sim: teach once, learn, reproduce at moved containers, judged by physics."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from executive.scene import ContainerSpec
+from sim.configurations import SINK, SOURCE, scene_for
+from sim.session import reproduce
+from sim.teacher import teach
+from skills.learn import learn_file
+from skills.reproduce import LibraryProvider
+
+pytestmark = pytest.mark.slow
+TASK = "crate_to_crate"
+SKILL = "crate_to_crate/crate/crate/block_1"
+
+
+@pytest.fixture(scope="module")
+def provider(tmp_path_factory) -> LibraryProvider:
+    demo = tmp_path_factory.mktemp("demo") / "crate_to_crate.json"
+    teach(TASK, config=1, seed=3, out=demo)
+    return LibraryProvider(skills=[learn_file(demo).skill])
+
+
+def test_rotated_source_and_sink_succeed_by_physics(provider):
+    r = reproduce(TASK, scene_for(TASK, 8), provider, SKILL, config=8)
+    assert r.success, r.reasons
+    assert [s["name"] for s in r.steps] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
+    assert r.collisions == []
+    sink = scene_for(TASK, 8).container(SINK)
+    assert sink.contains_point(np.array(r.block_pose[:3]))
+    assert r.sink_pose == [0.55, 0.28, -45.0] and r.source_pose == [0.55, -0.28, 45.0]
+
+
+def test_a_source_out_of_reach_is_reported_and_nothing_moves(provider):
+    scene = scene_for(TASK, source_pose=(0.98, -0.55, 0.0))
+    r = reproduce(TASK, scene, provider, SKILL)
+    assert not r.success
+    approach = r.steps[0]
+    assert approach["name"] == "approach" and approach["status"] == "FAILURE"
+    assert "approach: not planned" in approach["reason"] and "unreachable" in approach["reason"]
+    assert r.joint_travel_rad < 1e-3  # no motion was sent
+    assert r.collisions == []
+
+
+def test_a_wall_in_the_path_is_caught_before_the_robot_moves_into_it(provider):
+    scene = scene_for(TASK, 1)
+    # A tall empty crate between source and sink: its walls rise into the move's path.
+    scene.containers.append(ContainerSpec("wall", "crate", (0.55, 0.0, 0.0), inner=(0.06, 0.25, 0.45), tab=0.0))
+    r = reproduce(TASK, scene, provider, SKILL)
+    assert not r.success
+    failed = [s for s in r.steps if s["status"] == "FAILURE"]
+    assert failed, r.steps
+    assert f"{failed[0]['name']}: not planned" in failed[0]["reason"]
+    assert "collision between panda_" in failed[0]["reason"] and " and wall/" in failed[0]["reason"]
+    assert r.collisions == []  # the robot never touched it
+
+
+def test_cli_demo_prints_one_json_result_per_configuration(tmp_path, capsys):
+    from executive.cli import main
+
+    code = main(["demo", "--config", "4", "--json", "--library", str(tmp_path / "skills.db")])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and len(out) == 1
+    r = out[0]
+    assert r["task"] == TASK and r["config"] == 4 and r["success"] is True
+    for key in ("source_pose", "sink_pose", "steps", "collisions", "plan_ms", "duration_s", "block_pose"):
+        assert key in r
+    assert r["source_pose"] == [0.55, -0.18, 0.0]
+    assert all({"name", "status", "duration_s", "reason"} <= set(s) for s in r["steps"])
+
+
+def test_cli_run_without_a_skill_says_teach_in_is_needed(tmp_path, capsys):
+    from executive.cli import main
+
+    code = main(["run", "--task", TASK, "--config", "2", "--library", str(tmp_path / "empty.db")])
+    assert code == 1
+    assert "no skill for" in capsys.readouterr().err and "teach-in needed"
