@@ -81,8 +81,10 @@ class StepNode(py_trees.behaviour.Behaviour):
             return self._fail(str(e))
         try:
             plan = self.ctx.planner.plan_step(self.step, parts, world.robot.q, world, roles)
-        except Exception as e:  # planning failures of every kind carry a readable message
-            return self._fail(f"not planned: {e}")
+        except Exception as e:  # nothing may move after any planning failure, expected or not
+            kind = type(e).__name__
+            why = str(e) if kind == "PlanningError" else f"internal error {kind}: {e}"
+            return self._fail(f"not planned: {why}")
         self._plan_ms = plan.plan_ms
         self._items = plan.items
         self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms"

@@ -185,14 +185,31 @@ def test_halting_a_running_step_stops_the_robot(step):
 def test_planning_failure_sends_nothing():
     cell = Cell()
 
+    class PlanningError(Exception):
+        pass
+
     class Refuse:
         def plan_step(self, step, parts, q, world, roles):
-            raise RuntimeError("approach: sample 3 of approach: collision between panda_hand and crate_a/wall_left")
+            raise PlanningError("approach: sample 3 of approach: collision between panda_hand and crate_a/wall_left")
 
     cell.ctx.planner = Refuse()
     n = node(cell, "approach")
     assert tick(cell, n) == [Status.FAILURE]
     assert "approach: not planned: approach: sample 3" in n.feedback_message
+    assert cell.robot.sent == []
+
+
+def test_a_planner_bug_fails_the_step_and_says_so():
+    cell = Cell()
+
+    class Broken:
+        def plan_step(self, step, parts, q, world, roles):
+            return None.items
+
+    cell.ctx.planner = Broken()
+    n = node(cell, "approach")
+    assert tick(cell, n) == [Status.FAILURE]
+    assert "approach: not planned: internal error AttributeError" in n.feedback_message
     assert cell.robot.sent == []
 
 
