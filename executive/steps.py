@@ -73,7 +73,6 @@ class StepNode(py_trees.behaviour.Behaviour):
         if unmet is not None:
             return self._fail(f"{unmet.statement} does not hold: {unmet.detail}")
         skill = self._port("skill")
-        # A step uses only the frame of the container it names; the other stays at the world.
         frames = Frames(self._frame(roles.source), self._frame(roles.sink))
         try:
             parts = self.ctx.segments.parts(skill, self.step, frames, world.robot.T_world_tcp)
@@ -175,17 +174,16 @@ _PORT_DOC = {
 
 
 def step_models() -> list[NodeModel]:
-    """Node models of the ten steps, for the registry and Groot2."""
+    """Node models of the ten steps, for the registry and Groot2.
+
+    Every step takes both containers: it reaches only into the ones its rule needs (required
+    ports), but the skill may place its segment relative to the other (a world-frame goal, or the
+    unsegmented baseline, which spans source and sink).
+    """
     out = []
     for step, cls in STEP_CLASSES.items():
         rule = RULES[step]
-        names = ["source", "sink", "object", "skill"]
-        if step == "safemove":
-            names = ["skill"]
-        elif step in ("approach", "pickup", "pre_source", "post_source"):
-            names = ["source", "object", "skill"]
-        elif step in ("placedown", "leave", "pre_sink", "post_sink"):
-            names = ["sink", "object", "skill"]
-        ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", None, _PORT_DOC[n]) for n in names)
+        ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", None, _PORT_DOC[n])
+                      for n in ("source", "sink", "object", "skill"))
         out.append(NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, cls.__doc__ or ""))
     return out

@@ -44,7 +44,8 @@ def add_run_arguments(sub: argparse._SubParsersAction) -> None:
 
 def add_demo_arguments(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="teach, learn and reproduce a task in the sim (the main job)")
-    p.add_argument("--task", default="crate_to_crate", choices=TASKS)
+    p.add_argument("--task", default="crate_to_crate", choices=(*TASKS, "all"),
+                   help="task kind to teach and reproduce, or 'all' three (default crate_to_crate)")
     p.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
     p.add_argument("--seed", type=int, default=0, help="seed of the scripted teacher's human timing and tremor")
     _common(p)
@@ -146,34 +147,50 @@ def run_run(args: argparse.Namespace) -> int:
     return 0 if report.success else 1
 
 
-def run_demo(args: argparse.Namespace) -> int:
+def _demo_task(task: str, configs: tuple[int, ...], library, args: argparse.Namespace) -> list:
+    """Teach ``task`` once, then reproduce it in each configuration; the run reports."""
     from sim.session import reproduce
+    from sim.teacher import TeachError
 
-    configs = CONFIGS if args.config == "all" else (int(args.config),)
-    if any(k not in CONFIGS for k in configs):
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            skills = _teach_and_learn(task, library, args.seed, Path(tmp))
+        except TeachError as e:
+            _say(f"handloop demo: teach-in of {task} failed: {e}")
+            return []
+    skill = skills["unsegmented" if args.unsegmented else "segmented"]
+    reports = []
+    for i, k in enumerate(configs, 1):
+        stem = f"_{task}_config{k}"
+        video = str(Path(args.video).with_suffix("")) + f"{stem}.mp4" if args.video else None
+        log = str(Path(args.log).with_suffix("")) + f"{stem}.jsonl" if args.log else None
+        r = reproduce(task, scene_for(task, k), _provider(library, args.unsegmented), skill, config=k,
+                      perception=args.perception, log_path=log, video=video)
+        reports.append(r)
+        _say(f"run {i}/{len(configs)}: {task} configuration {k}: {'success' if r.success else 'FAILED'}"
+             f" ({r.wall_s:.1f} s wall, {r.duration_s:.1f} s sim)")
+    return reports
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    configs = CONFIGS if args.config == "all" else (int(args.config),) if args.config.isdigit() else ()
+    if not configs or any(k not in CONFIGS for k in configs):
         _say(f"handloop demo: --config must be 1-8 or 'all', got {args.config!r}")
         return 2
+    tasks = TASKS if args.task == "all" else (args.task,)
     library = _library(args.library)
-    with tempfile.TemporaryDirectory() as tmp:
-        skill = _teach_and_learn(args.task, library, args.seed, Path(tmp))["unsegmented" if args.unsegmented else "segmented"]
-        reports = []
-        for i, k in enumerate(configs, 1):
-            video = None
-            if args.video:
-                video = args.video if len(configs) == 1 else str(Path(args.video).with_suffix("")) + f"_config{k}.mp4"
-            log = (str(Path(args.log).with_suffix("")) + f"_config{k}.jsonl") if args.log else None
-            r = reproduce(args.task, scene_for(args.task, k), _provider(library, args.unsegmented), skill, config=k,
-                          perception=args.perception, log_path=log, video=video)
-            reports.append(r)
-            _say(f"run {i}/{len(configs)}: configuration {k}: {'success' if r.success else 'FAILED'}"
-                 f" ({r.wall_s:.1f} s wall, {r.duration_s:.1f} s sim)")
+    results = {task: _demo_task(task, configs, library, args) for task in tasks}
     if args.json:
-        print(json.dumps([r.as_dict() for r in reports], indent=1))
+        print(json.dumps([r.as_dict() for rs in results.values() for r in rs], indent=1))
     else:
-        print(f"\n{args.task}: taught in configuration 1, reproduced in {len(reports)} configuration(s)")
-        print(HEADER)
-        for r in reports:
-            print(_row(r))
-        ok = sum(r.success for r in reports)
-        print(f"\n{ok}/{len(reports)} succeeded ({100.0 * ok / len(reports):.0f} %)")
-    return 0 if all(r.success for r in reports) else 1
+        for task, reports in results.items():
+            if not reports:
+                print(f"\n{task}: not taught (see the message above)")
+                continue
+            print(f"\n{task}: taught in configuration 1, reproduced in {len(reports)} configuration(s)")
+            print(HEADER)
+            for r in reports:
+                print(_row(r))
+            ok = sum(r.success for r in reports)
+            print(f"{ok}/{len(reports)} succeeded ({100.0 * ok / len(reports):.0f} %)")
+    return 0 if all(rs and all(r.success for r in rs) for rs in results.values()) else 1

@@ -119,7 +119,7 @@ def test_failed_pickup_is_retried_by_reapproaching(registry):
     assert [name for name, _ in ctx.events] == ["Observe", "Approach", "Pickup", "Approach", "Pickup", "Move",
                                                 "Placedown", "Leave", "SafeMove"]
     assert ctx.events[0][1] == {"source": "box_a", "sink": "box_b"}
-    assert ctx.events[1][1] == {"source": "box_a", "object": "block_1", "skill": "demo_1"}
+    assert ctx.events[1][1] == {"source": "box_a", "sink": "box_b", "object": "block_1", "skill": "demo_1"}
     assert ctx.events[5][1] == {"source": "box_a", "sink": "box_b", "object": "block_1", "skill": "demo_1"}
     built.release()
 
@@ -139,8 +139,9 @@ def test_box_to_box_ticks_the_ten_steps_with_their_ports(registry):
     assert statuses == [Status.RUNNING, Status.RUNNING, Status.SUCCESS]
     order = [name for name, _ in ctx.events]
     assert order == ["Observe"] + FULL_LOOP[:4] + ["Move", "Move", "Move"] + FULL_LOOP[5:]
-    assert dict(ctx.events)["PreSink"] == {"sink": "box_b", "object": "block_1", "skill": "demo_1"}
-    assert dict(ctx.events)["SafeMove"] == {"skill": "demo_1"}
+    every = {"source": "box_a", "sink": "box_b", "object": "block_1", "skill": "demo_1"}
+    assert dict(ctx.events)["PreSink"] == every  # each step knows both containers of the task
+    assert dict(ctx.events)["SafeMove"] == every
     built.release()
 
 
@@ -178,7 +179,7 @@ def test_cli_show_prints_ten_steps_in_order(registry, capsys):
     names = [line.split("── ")[1].split()[0] for line in out.splitlines() if "── " in line]
     steps = [n for n in names if n in FULL_LOOP]
     assert steps == FULL_LOOP
-    assert "PreSink  sink={sink} object={object} skill={skill}" in out
+    assert "PreSink  source={source} sink={sink} object={object} skill={skill}" in out
 
 
 def test_cli_show_draws(registry, tmp_path, capsys):

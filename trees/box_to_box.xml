@@ -16,14 +16,14 @@
       <!-- Locate source and sink first (camera, or the sim's ground truth); a task whose
            containers are not reliably located does not start. -->
       <Observe source="{source}" sink="{sink}"/>
-      <PreSink sink="{sink}" object="{object}" skill="{skill}"/>
-      <PreSource source="{source}" object="{object}" skill="{skill}"/>
-      <SubTree ID="Pick" source="{source}" object="{object}" skill="{skill}"/>
+      <PreSink source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <PreSource source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <SubTree ID="Pick" source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
       <Move source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <SubTree ID="Place" sink="{sink}" object="{object}" skill="{skill}"/>
-      <PostSink sink="{sink}" object="{object}" skill="{skill}"/>
-      <PostSource source="{source}" object="{object}" skill="{skill}"/>
-      <SafeMove skill="{skill}"/>
+      <SubTree ID="Place" source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <PostSink source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <PostSource source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <SafeMove source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
     </Sequence>
   </BehaviorTree>
 
@@ -31,8 +31,8 @@
   <BehaviorTree ID="Pick">
     <RetryUntilSuccessful num_attempts="2">
       <Sequence name="pick">
-        <Approach source="{source}" object="{object}" skill="{skill}"/>
-        <Pickup source="{source}" object="{object}" skill="{skill}"/>
+        <Approach source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+        <Pickup source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
       </Sequence>
     </RetryUntilSuccessful>
   </BehaviorTree>
@@ -40,18 +40,20 @@
   <!-- Place = placedown + leave. -->
   <BehaviorTree ID="Place">
     <Sequence name="place">
-      <Placedown sink="{sink}" object="{object}" skill="{skill}"/>
-      <Leave sink="{sink}" object="{object}" skill="{skill}"/>
+      <Placedown source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <Leave source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
     </Sequence>
   </BehaviorTree>
 
   <TreeNodesModel>
     <SubTree ID="Pick">
       <input_port name="source">id of the source container (O)</input_port>
+      <input_port name="sink">id of the sink container (I)</input_port>
       <input_port name="object">id of the object o_j that is moved</input_port>
       <input_port name="skill">id of the learned skill in the library</input_port>
     </SubTree>
     <SubTree ID="Place">
+      <input_port name="source">id of the source container (O)</input_port>
       <input_port name="sink">id of the sink container (I)</input_port>
       <input_port name="object">id of the object o_j that is moved</input_port>
       <input_port name="skill">id of the learned skill in the library</input_port>
