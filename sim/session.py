@@ -132,8 +132,9 @@ def reproduce(
         travel[1] = q
 
     hooks: list[Callable[[int], None]] = [measure_travel] + [h for h in (on_tick,) if h]
-    if watch:
-        hooks.append(_Watch(built))
+    watcher = _Watch(built) if watch else None
+    if watcher is not None:
+        hooks.append(watcher)
     writer = None
     if video:
         from sim.render import VideoWriter
@@ -146,6 +147,9 @@ def reproduce(
                           on_tick=lambda k: [h(k) for h in hooks]).run(timeout_s=timeout_s)
         # Let the block come to rest before the judge looks.
         clock.sleep_until(clock.now() + 0.3)
+        if watcher is not None:
+            watcher.last = 0.0
+            watcher(result.ticks)
     finally:
         log.close()
         if writer is not None:
