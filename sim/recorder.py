@@ -1,0 +1,88 @@
+"""The demonstration recorder: samples what the sim robot actually did while the teacher guided it.
+
+A teleoperated demonstration records the robot, not the teacher's hand: the TCP pose as the
+sim's forward kinematics gives it for the measured joints, the joints themselves, the measured
+finger opening and the commanded one, every :data:`RATE_HZ` (250 Hz, above the format's 100 Hz
+minimum). The teacher's buttons are recorded as they are pressed: segment marks (a rule starts
+now) and gripper events (grasp, release). At the end the task description and the source and
+sink poses are taken from the scene the demonstration happened in, and everything goes into
+a :class:`skills.demonstration.Demonstration` (format: ``docs/demonstration.md``).
+
+The recorder also keeps the steps' time intervals (from mark to mark), which the teacher uses
+to let :func:`sim.judge.judge` check that the demonstration really succeeded.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from executive.scene import Scene
+from sim.configurations import BLOCK, SINK, SOURCE
+from sim.robot import SimRobot
+from skills.demonstration import Demonstration, DemonstrationRecorder, EventKind, TaskDescription
+
+RATE_HZ = 250.0
+
+
+class Recorder:
+    """Samples ``sim`` at ``rate_hz`` of sim time; call :meth:`on_step` after every physics step."""
+
+    def __init__(self, sim: SimRobot, rate_hz: float = RATE_HZ) -> None:
+        self.sim = sim
+        self.period = 1.0 / rate_hz
+        self.gripper_command = sim.gripper_width()  # the opening the gripper was last told to reach
+        self._rec = DemonstrationRecorder()
+        self._next = sim.time
+        self._marks: list[tuple[float, str]] = []
+        self._last = -np.inf
+        self.sample()
+
+    # --- what the robot does ---------------------------------------------------------------
+    def sample(self) -> None:
+        """Take one sample of the robot now (once per instant)."""
+        sim = self.sim
+        if sim.time <= self._last:
+            return  # already sampled at this instant
+        self._last = sim.time
+        self._rec.sample(sim.time, sim.tcp_pose(), sim.joint_positions(), sim.gripper_width(), self.gripper_command)
+
+    def on_step(self, t: float) -> None:
+        """Sample if a sampling instant has come (``t`` is the sim time after the step)."""
+        # Half a physics step of slack: sim time is a float sum of 1 ms steps.
+        if t + 0.5 * self.sim.model.opt.timestep >= self._next + self.period:
+            self._next += self.period
+            self.sample()
+
+    # --- the teacher's buttons -------------------------------------------------------------
+    def mark(self, step: str) -> None:
+        """The segment-mark button: rule ``step`` starts now."""
+        self._rec.mark(self.sim.time, step)
+        self._marks.append((self.sim.time, step))
+
+    def event(self, t: float, kind: EventKind, width: float, force: float = 0.0) -> None:
+        """A gripper event that the teacher's button started at sim time ``t``."""
+        self._rec.event(t, kind, width, force)
+
+    @property
+    def marks(self) -> list[tuple[float, str]]:
+        return list(self._marks)
+
+    def intervals(self, t_end: float | None = None) -> list[tuple[float, float, str]]:
+        """``(t_start, t_end, step)`` of every marked rule: each lasts until the next mark."""
+        end = self.sim.time if t_end is None else t_end
+        starts = self._marks
+        return [(t, starts[i + 1][0] if i + 1 < len(starts) else end, step) for i, (t, step) in enumerate(starts)]
+
+    # --- the result ------------------------------------------------------------------------
+    def finish(self, task_kind: str, scene: Scene, metadata: dict[str, Any] | None = None,
+               source: str = SOURCE, sink: str = SINK, block: str = BLOCK) -> Demonstration:
+        """The demonstration recorded so far, described by the scene it happened in."""
+        self.sample()
+        src, snk, obj = scene.container(source), scene.container(sink), scene.block(block)
+        task = TaskDescription(
+            kind=task_kind, object_id=obj.id, object_size=tuple(float(v) for v in obj.size),
+            source_id=src.id, source_kind=src.kind, sink_id=snk.id, sink_kind=snk.kind,
+        )
+        return self._rec.finish(task, np.array(src.T_world), np.array(snk.T_world), metadata)
