@@ -1,0 +1,38 @@
+"""The installed ``handloop`` command works from any working directory."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+HANDLOOP = shutil.which("handloop")
+
+
+@pytest.mark.skipif(HANDLOOP is None, reason="handloop is not installed in this environment (pip install .)")
+def test_installed_command_finds_its_trees_from_anywhere(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([HANDLOOP, "tree", "validate", "crate_to_crate", "shelf_to_crate", "box_to_box"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.count(": ok") == 3
+
+
+def test_unknown_command_suggests_the_closest(capsys):
+    from executive.cli import main
+
+    assert main(["tre"]) == 2
+    assert "did you mean tree" in capsys.readouterr().err
+    assert main([]) == 0
+    assert "demo" in capsys.readouterr().out
+
+
+def test_tree_validate_never_prints_a_traceback(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text('<root BTCPP_format="4"><BehaviorTree ID="A"><Sequence><Nope/></Sequence></BehaviorTree>\n')
+    out = subprocess.run([sys.executable, "-m", "executive.cli", "tree", "validate", str(bad)],
+                         capture_output=True, text=True, timeout=120, cwd=os.path.dirname(os.path.dirname(__file__)))
+    assert out.returncode == 1
+    assert "Traceback" not in out.stdout + out.stderr
+    assert f"{bad}:" in out.stdout + out.stderr
