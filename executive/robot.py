@@ -20,41 +20,116 @@ import numpy as np
 N_JOINTS = 7
 
 
-@dataclass
+class TrajectorySource(Protocol):
+    """A joint motion that can be evaluated at any times (e.g. the planner's constant-jerk pieces)."""
+
+    @property
+    def duration(self) -> float: ...
+
+    def evaluate(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities, accelerations (M, 7) at ``times`` (M,) from the start."""
+
+
+def sample_times(duration: float, rate: float) -> np.ndarray:
+    """0, 1/rate, 2/rate, ... and ``duration`` itself as the last sample."""
+    dt = 1.0 / rate
+    n = int(np.floor(duration / dt + 1e-6))
+    t = np.arange(n + 1) * dt
+    if duration - t[-1] > 1e-6:  # ends between two grid points: the last sample is the end
+        t = np.append(t, duration)
+    t[-1] = duration
+    return t
+
+
 class JointTrajectory:
     """A time-stamped joint trajectory: positions, velocities, accelerations at times ``t``.
 
     ``t`` starts at 0 (seconds from the start of execution) and is sampled at the planner's
     rate (1 kHz by default). ``name`` is the rule or part it realises, for messages and logs.
+
+    Built either from arrays, or with :meth:`lazy` from a :class:`TrajectorySource` that is
+    sampled only when ``t``, ``q``, ``dq`` or ``ddq`` is first read: planning then does not pay
+    for the 1 kHz arrays, the robot interface does when it executes the trajectory.
     """
 
-    t: np.ndarray  # (N,)
-    q: np.ndarray  # (N, 7)
-    dq: np.ndarray  # (N, 7)
-    ddq: np.ndarray  # (N, 7)
-    name: str = ""
+    def __init__(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, name: str = "") -> None:
+        self.name = name
+        self._source: TrajectorySource | None = None
+        self._rate = 0.0
+        self._set(np.asarray(t, float), np.asarray(q, float), np.asarray(dq, float), np.asarray(ddq, float))
 
-    def __post_init__(self) -> None:
-        n = len(self.t)
-        for field_name in ("q", "dq", "ddq"):
-            a = getattr(self, field_name)
+    @classmethod
+    def lazy(cls, source: TrajectorySource, rate: float = 1000.0, name: str = "") -> "JointTrajectory":
+        """A trajectory sampled from ``source`` at ``rate`` (Hz) on first use."""
+        if not source.duration >= 0.0:
+            raise ValueError(f"JointTrajectory.lazy: duration must be >= 0, got {source.duration}")
+        self = cls.__new__(cls)
+        self.name = name
+        self._source, self._rate = source, float(rate)
+        self._arrays = None
+        self._duration = float(source.duration)
+        return self
+
+    def _set(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> None:
+        n = len(t)
+        for field_name, a in (("q", q), ("dq", dq), ("ddq", ddq)):
             if a.shape != (n, N_JOINTS):
                 raise ValueError(f"JointTrajectory.{field_name}: expected shape ({n}, {N_JOINTS}), got {a.shape}")
-        if n < 1 or np.any(np.diff(self.t) <= 0):
+        if n < 1 or np.any(np.diff(t) <= 0):
             raise ValueError("JointTrajectory.t: needs at least one sample and strictly increasing times")
+        self._arrays = (t, q, dq, ddq)
+        self._duration = float(t[-1])
+
+    def _samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if self._arrays is None:
+            assert self._source is not None
+            t = sample_times(self._duration, self._rate)
+            self._set(t, *self._source.evaluate(t))
+        return self._arrays
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the 1 kHz arrays exist yet (False for a lazy trajectory not read so far)."""
+        return self._arrays is not None
+
+    @property
+    def source(self) -> TrajectorySource | None:
+        """What a lazy trajectory is sampled from (None for one built from arrays)."""
+        return self._source
+
+    @property
+    def t(self) -> np.ndarray:  # (N,)
+        return self._samples()[0]
+
+    @property
+    def q(self) -> np.ndarray:  # (N, 7)
+        return self._samples()[1]
+
+    @property
+    def dq(self) -> np.ndarray:  # (N, 7)
+        return self._samples()[2]
+
+    @property
+    def ddq(self) -> np.ndarray:  # (N, 7)
+        return self._samples()[3]
 
     @property
     def duration(self) -> float:
-        return float(self.t[-1])
+        return self._duration
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity at time ``t`` (linear interpolation, held after the end)."""
-        if t >= self.t[-1]:
-            return self.q[-1].copy(), np.zeros(N_JOINTS)
-        i = int(np.searchsorted(self.t, t, side="right")) - 1
+        ts, q, dq, _ = self._samples()
+        if t >= ts[-1]:
+            return q[-1].copy(), np.zeros(N_JOINTS)
+        i = int(np.searchsorted(ts, t, side="right")) - 1
         i = max(i, 0)
-        a = (t - self.t[i]) / (self.t[i + 1] - self.t[i])
-        return (1 - a) * self.q[i] + a * self.q[i + 1], (1 - a) * self.dq[i] + a * self.dq[i + 1]
+        a = (t - ts[i]) / (ts[i + 1] - ts[i])
+        return (1 - a) * q[i] + a * q[i + 1], (1 - a) * dq[i] + a * dq[i + 1]
+
+    def __repr__(self) -> str:
+        state = "sampled" if self.sampled else "lazy"
+        return f"JointTrajectory(name={self.name!r}, duration={self._duration:.3f} s, {state})"
 
 
 class Action(enum.Enum):

@@ -7,6 +7,7 @@ import pinocchio as pin
 import pytest
 
 from executive import geometry as g
+from executive.motion import bounds
 from executive.motion.allowed import NONE, AllowedContacts, allowed_contacts
 from executive.motion.collision import CollisionChecker, HeldObject, Motion, PlanningScene, urdf_collision_geoms
 from executive.motion.ik import PathIK, waypoints
@@ -52,17 +53,40 @@ def test_geometry_is_placed_like_pinocchios_geometry_model(panda, checker):
         assert np.allclose(ours[obj.name], gd.oMg[i].homogeneous, atol=1e-9), obj.name
 
 
-def test_bounding_spheres_contain_the_geometry(panda, checker):
+def test_bounds_see_all_of_the_geometry(panda, checker):
     world = checker.compile(PlanningScene([], held=HeldObject("b", (0.02, 0.03, 0.05), np.eye(4))), NONE)
-    for b in world.bodies:
+    for k, b in enumerate(world.bodies):
         for gm, Tg in zip(b.geoms, b.T_joint_geoms):
             pts = (Tg[:3, :3] @ gm.points.T).T + Tg[:3, 3]
             assert np.all(np.linalg.norm(pts - b.centre[:3], axis=1) <= b.radius + 1e-9), b.name
-            # Every point of the convex piece (vertices and points along its edges) is in a fine sphere.
-            a, c = pts[gm.edges[:, 0]], pts[gm.edges[:, 1]]
-            samples = np.concatenate([a + f * (c - a) for f in np.linspace(0, 1, 7)])
-            gap = np.linalg.norm(samples[:, None] - b.sphere_c[None, :, :3], axis=2) - b.sphere_r[None]
-            assert np.all(gap.min(axis=1) <= 1e-9), b.name
+            # The separating-axis bound projects exactly these vertices (joint frame).
+            have = world.verts[k].T
+            assert np.all(np.abs(pts[:, None] - have[None]).max(axis=2).min(axis=1) < 1e-12), b.name
+
+
+def test_separation_bound_is_below_fcl_and_exact_over_a_face(panda, checker):
+    # Random configurations near a thin wall: the numpy lower bound never exceeds FCL's distance.
+    rng = np.random.default_rng(1)
+    wall = BoxPart("wall/w", (0.1, 0.004, 0.1), g.transform(p=[0.45, 0.0, 0.25]), "wall")
+    world = checker.compile(PlanningScene([wall]), NONE)
+    worst_gap = 0.0
+    for _ in range(30):
+        q = HOME + rng.uniform(-0.4, 0.4, 7)
+        joints = panda.joint_poses(q)
+        for k in range(len(world.bodies)):
+            sep = bounds.separation(world.verts[k][None], joints[world.joint_of[k]][None], world.R, world.c, world.half)[0]
+            d = checker._distance(joints, world, k, 0)
+            assert sep <= d + 1e-5, world.bodies[k].name  # (FCL's GJK stops within microns)
+            worst_gap = max(worst_gap, d - sep)
+    assert worst_gap > 0.0  # it is a bound, not the distance
+    # The hand right above a wide table-like box: the bound is the exact distance.
+    floor = BoxPart("floor", (0.5, 0.5, 0.01), g.transform(p=[0.4, 0.0, 0.1]), "wall")
+    world = checker.compile(PlanningScene([floor]), NONE)
+    q = HOME
+    joints = panda.joint_poses(q)
+    k = [b.name for b in world.bodies].index("panda_hand")
+    sep = bounds.separation(world.verts[k][None], joints[7][None], world.R, world.c, world.half)[0]
+    assert sep == pytest.approx(checker._distance(joints, world, k, 0), abs=1e-5)
 
 
 def test_urdf_meshes_become_convex_hulls_and_fingers_boxes(panda):
@@ -138,8 +162,7 @@ def test_clear_path_into_a_crate_passes(panda, checker, ik):
     allowed = allowed_contacts("approach", "crate_a", "crate_b", "block_1")
     world = checker.compile(PlanningScene.from_scene(scene), allowed)
     timed = TimeParametrizer().follow(res.t, res.q, res.T_tcp)
-    tr = timed.trajectory
-    motion = Motion.sampled(res.q, timed.tv, tr.t, tr.q, tr.dq, timed.waypoint_times, TimeParametrizer().limits.ddq)
+    motion = Motion.timed(res.q, timed.tv, timed.motion, timed.waypoint_times, 1000.0, timed.peaks)
     assert checker.check_path(motion, res.joints, world) is None
     assert checker.check_path(Motion.linear(res.q), res.joints, world) is None
     # Fingers closed to the block's width around it: without the allowed contacts, a collision.
@@ -162,8 +185,7 @@ def test_motion_through_a_thin_wall_between_clear_samples_is_caught(panda, check
     # The same through the timed trajectory the robot would execute.
     tp = TimeParametrizer()
     timed = tp.follow(np.array([0.0, 1.0]), q)
-    tr = timed.trajectory
-    motion = Motion.sampled(q, timed.tv, tr.t, tr.q, tr.dq, timed.waypoint_times, tp.limits.ddq)
+    motion = Motion.timed(q, timed.tv, timed.motion, timed.waypoint_times, tp.rate)
     hit = checker.check_path(motion, joints, world)
     assert hit is not None and hit.between and hit.obstacle == "wall/thin"
 
@@ -206,3 +228,41 @@ def test_planning_scene_from_scene_grasp_and_release():
     assert np.allclose(back.obstacle("b1").T[:3, 3], [0.3, 0.0, 0.1])
     skip = PlanningScene.from_scene(scene, held=HeldObject("b2", (0.02, 0.02, 0.02), np.eye(4)))
     assert "b2" not in {o.name for o in skip.obstacles}
+
+
+def test_motion_bounds_cover_every_point_of_every_body(panda, checker, ik):
+    # Along a timed trajectory, densely sampled: no vertex of any body moves farther than the
+    # axis bound from where it started, none strays from its chord by more than the chord
+    # bound allows, and the chord's length is within ``moved``.
+    t = np.arange(101) / 100.0
+    s = t ** 3 * (10 - 15 * t + 6 * t * t)
+    T0 = panda.fk(HOME)
+    T = np.repeat(T0[None], len(t), axis=0)
+    T[:, :3, 3] = T0[:3, 3] + s[:, None] * (np.array([0.5, -0.3, 0.1]) - T0[:3, 3])
+    for i, si in enumerate(s):
+        T[i, :3, :3] = g.rot_z(0.7 * si) @ T0[:3, :3]
+    res = ik.solve(*waypoints(t, T, ik.opt), HOME)
+    tp = TimeParametrizer()
+    timed = tp.follow(res.t, res.q, res.T_tcp)
+    world = checker.compile(PlanningScene([], held=HeldObject("b", (0.02, 0.02, 0.03), np.eye(4))), NONE)
+    speed, accel = timed.peaks()
+    wt = timed.waypoint_times
+    for i in range(0, len(wt) - 1, 3):
+        ts = np.linspace(wt[i], wt[i + 1], 41)
+        joints = np.array([panda.joint_poses(x) for x in timed.motion.evaluate(ts)[0]])
+        Tj = joints[:, world.joint_of]  # (M, B, 4, 4)
+        pts = np.einsum("mbij,bjv->mbvi", Tj[..., :3, :3], world.verts) + Tj[:, :, None, :3, 3]  # (M, B, V, 3)
+        P = checker._centres(joints[[0, -1]], world)
+        D = bounds.axis_distances(P, world.radii, joints[[0, -1]], world.moves)
+        tv = timed.tv[i][None]
+        axis = bounds.motion_bound(tv, D[:1], D[1:], world.rho_b)[0]
+        assert np.all(np.linalg.norm(pts - pts[0], axis=-1).max(axis=(0, 2)) <= axis + 1e-9)
+        R = Tj[[0, -1], :, :3, :3]
+        moved = bounds.moved(P[:1], P[1:], R[:1], R[1:], world.radii)[0]
+        assert np.all(np.linalg.norm(pts[-1] - pts[0], axis=-1).max(axis=1) <= moved + 1e-9)
+        h = wt[i + 1] - wt[i]
+        chord = bounds.chord_bound(moved[None], np.array([h]), speed[i][None], accel[i][None],
+                                   bounds.reach(tv, D[:1], D[1:], world.rho_b), world.rho_b)[0]
+        f = ((ts - ts[0]) / h)[:, None, None, None]
+        off = np.linalg.norm(pts - (pts[0] + f * (pts[-1] - pts[0])), axis=-1).max(axis=(0, 2))
+        assert np.all(2.0 * off <= chord - moved + 1e-9)

@@ -7,7 +7,7 @@ import pytest
 
 from executive import geometry as g
 from executive.motion.collision import PlanningScene
-from executive.motion.ik import IKError, IKOptions, PathIK, waypoints
+from executive.motion.ik import IKError, IKOptions, PathIK, resample, waypoints
 from executive.motion.kinematics import HOME, Panda, pose_error
 from executive.motion.planner import Planner, PlanningError
 from executive.motion.allowed import NONE
@@ -75,14 +75,37 @@ def test_single_poses_across_the_table(panda, ik):
 def test_waypoints_are_evenly_spaced_and_keep_the_ends(panda):
     opt = IKOptions()
     t, T = line(panda.fk(HOME), g.transform(panda.fk(HOME)[:3, :3], np.array([0.5, 0.3, 0.1])))
-    tw, Tw = waypoints(t, T, opt)
-    assert np.allclose(Tw[0], T[0]) and np.allclose(Tw[-1], T[-1]) and tw[0] == t[0] and tw[-1] == t[-1]
+    w = resample(t, T, opt)
+    tw, Tw = w.t, w.T
+    # The end poses are the path's own; the near-rest ends of the minimum-jerk profile (below
+    # rest_speed) are holds before and after, not interpolated motion.
+    assert np.allclose(Tw[0], T[0]) and np.allclose(Tw[-1], T[-1])
+    assert tw[0] - t[0] == pytest.approx(w.hold[0]) and t[-1] - tw[-1] == pytest.approx(w.hold[1])
+    assert 0.0 < w.hold[0] < 0.15 and 0.0 < w.hold[1] < 0.15
     dp, da = pose_error(Tw[1:], Tw[:-1])
     assert dp.max() <= opt.spacing + 1e-9 and da.max() <= opt.angle_spacing + 1e-9
     assert np.diff(tw).max() <= opt.max_dt + 1e-9
-    # Even spacing: no waypoint step is much shorter than the rest in the middle of the path.
+    # Even spacing: no waypoint step is much shorter than the rest.
     units = np.maximum(dp / opt.spacing, np.diff(tw) / opt.max_dt)
     assert units.min() > 0.9 * units.max()
+
+
+def test_pauses_are_holds_or_one_waypoint_interval(panda):
+    opt = IKOptions()
+    T0, T1 = panda.fk(HOME), g.transform(panda.fk(HOME)[:3, :3], np.array([0.5, 0.3, 0.1]))
+    t, T = line(T0, T1)
+    rest = np.arange(1, 101) / 100.0  # one second at rest
+    # At the end: a hold after the last waypoint.
+    w = resample(np.concatenate([t, t[-1] + rest]), np.concatenate([T, np.repeat(T[-1:], len(rest), axis=0)]), opt)
+    assert w.hold[1] == pytest.approx(1.0 + resample(t, T, opt).hold[1]) and len(w.t) == len(resample(t, T, opt).t)
+    # Between two motions: one waypoint interval across the pause, no waypoint inside it.
+    t2, T2 = line(T1, T0)
+    tt = np.concatenate([t, t[-1] + rest, t[-1] + rest[-1] + t2[1:]])
+    TT = np.concatenate([T, np.repeat(T[-1:], len(rest), axis=0), T2[1:]])
+    w = resample(tt, TT, opt)
+    inside = (w.t > t[-1] + 0.01) & (w.t < t[-1] + 0.99)
+    assert not inside.any()
+    assert np.diff(w.t).max() > 1.0
 
 
 def test_unreachable_pose_is_reported_with_sample_and_pose(panda, ik):

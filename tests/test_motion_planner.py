@@ -21,7 +21,7 @@ from executive.segment import GripperAction
 
 @pytest.fixture(scope="module")
 def planner() -> Planner:
-    return Planner()
+    return Planner(clearance=bench.CLEARANCE)
 
 
 @pytest.fixture(scope="module")
@@ -44,10 +44,11 @@ def test_crate_to_crate_plans_every_rule(planner, task):
         assert np.allclose(plan.q_end, q)
         assert {"ik", "collision", "timing", "total"} <= set(plan.ms)
         assert plan.deviation["max_tcp_mm"] < 2.0
-    pickup, placedown = run.plans[1], run.plans[3]
+    pickup, placedown, leave = run.plans[1], run.plans[3], run.plans[4]
     assert pickup.scene.held is not None and pickup.scene.held.id == bench.BLOCK
-    assert placedown.scene.held is None
-    placed = placedown.scene.obstacle(bench.BLOCK)
+    assert placedown.scene.held is not None  # carried down into the sink, let go when leave starts
+    assert leave.scene.held is None
+    placed = leave.scene.obstacle(bench.BLOCK)
     assert scene.container(bench.SINK).contains_point(placed.T[:3, 3])
 
 
@@ -85,8 +86,9 @@ def test_bench_prints_its_figures_as_json(capsys):
     assert bench.run(args) == 0
     figs = json.loads(capsys.readouterr().out)["figures"]
     names = {f["name"] for f in figs}
-    assert {"task_plan_ms", "task_plan_cpu_ms", "ik_us_per_waypoint", "collision_checks_per_s/handloop/home"} <= names
-    assert {f"rule_plan_ms/{s}" for s in bench.STEPS} <= names and {f"ruckig_ms/{s}" for s in bench.STEPS} <= names
+    assert {"task_plan_ms", "task_plan_cpu_ms", "ik_us_per_waypoint", "collision_checks_per_s/handloop/home",
+            "ruckig_us_per_call", "task_stage_cpu_ms/rollout", "task_input_dmp_rollouts"} <= names
+    assert {f"rule_plan_ms/{s}" for s in bench.STEPS} <= names and {f"timing_ms/{s}" for s in bench.STEPS} <= names
     for f in figs:
         assert set(f) == {"name", "value", "unit", "spread", "target", "met"}
     task_fig = next(f for f in figs if f["name"] == "task_plan_ms")

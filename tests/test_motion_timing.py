@@ -87,24 +87,108 @@ def test_speed_factor_stretches_the_taught_timing(panda):
     assert slow == pytest.approx(2.0 * normal, rel=0.05)
 
 
-def test_profiles_sampled_in_numpy_equal_ruckigs_own(panda):
+def test_a_start_in_motion_is_ruckigs_own_profile(panda):
+    # A start that is not at rest: ruckig takes the first waypoint interval, into the spline's
+    # state at waypoint 1; the pieces evaluate to ruckig's own at_time.
     tp = TimeParametrizer()
     t, q, T_tcp = paths(panda)[0]
-    res = tp.follow(t, q, T_tcp)
-    tr, wt = res.trajectory, res.waypoint_times
-    vel, acc = tp._waypoint_states((t - t[0]) * res.time_scale, q, np.zeros(7))
+    dq0 = np.full(7, 0.05)
+    res = tp.follow(4.0 * t, q, T_tcp, dq0=dq0)
+    tr, wt, m = res.trajectory, res.waypoint_times, res.motion
+    assert res.ruckig_calls == 1
     otg, inp, traj = ruckig.Ruckig(7), ruckig.InputParameter(7), ruckig.Trajectory(7)
     inp.max_velocity, inp.max_acceleration, inp.max_jerk = tp.limits.dq, tp.limits.ddq, tp.limits.dddq
     inp.synchronization = ruckig.Synchronization.Time
-    for k in (1, len(q) // 2):
-        inp.current_position, inp.current_velocity, inp.current_acceleration = q[k], vel[k], acc[k]
-        inp.target_position, inp.target_velocity, inp.target_acceleration = q[k + 1], vel[k + 1], acc[k + 1]
-        inp.minimum_duration = (t[k + 1] - t[k]) * res.time_scale
-        otg.calculate(inp, traj)
-        for i in np.flatnonzero((tr.t >= wt[k]) & (tr.t < wt[k + 1])):
-            p, v, a = traj.at_time(tr.t[i] - wt[k])
-            assert np.allclose(tr.q[i], p, atol=1e-9) and np.allclose(tr.dq[i], v, atol=1e-8)
-            assert np.allclose(tr.ddq[i], a, atol=1e-6)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = q[0], dq0, np.zeros(7)
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [x[0] for x in m.evaluate(np.array([wt[1] + 1e-12]))]
+    inp.minimum_duration = 4.0 * (t[1] - t[0]) * res.time_scale
+    otg.calculate(inp, traj)
+    assert traj.duration == pytest.approx(wt[1], abs=1e-9)
+    inside = np.flatnonzero(tr.t < wt[1])
+    assert len(inside) > 10
+    for i in inside:
+        p, v, a = traj.at_time(tr.t[i])
+        assert np.allclose(tr.q[i], p, atol=1e-9) and np.allclose(tr.dq[i], v, atol=1e-8)
+        assert np.allclose(tr.ddq[i], a, atol=1e-6)
+
+
+def test_from_rest_the_spline_starts_and_ends_smoothly(panda):
+    # Rest to rest is one C2 spline (zero velocity and acceleration at both ends, no ruckig):
+    # no bursts near the acceleration limit where the motion starts and stops, as ruckig's
+    # time-synchronised end profiles had (4.5-12 rad/s^2 for a motion of a few mrad).
+    tp = TimeParametrizer()
+    for t, q, T_tcp in paths(panda):
+        res = tp.follow(4.0 * t, q, T_tcp)
+        tr = res.trajectory
+        assert res.ruckig_calls == 0
+        ends = (tr.t < 0.2) | (tr.t > tr.duration - 0.2)
+        assert np.all(np.abs(tr.ddq[ends]).max(axis=0) < 0.1 * tp.limits.ddq)
+        assert np.abs(tr.ddq[[0, -1]]).max() == 0.0 and np.abs(tr.ddq[1]).max() < 0.01
+
+
+def test_trajectory_is_continuous_through_every_waypoint(panda):
+    # Spline inside, ruckig at the ends: position, velocity, acceleration agree on both sides.
+    tp = TimeParametrizer()
+    for t, q, T_tcp in paths(panda):
+        res = tp.follow(t, q, T_tcp)
+        m, wt = res.motion, res.waypoint_times
+        before = m.evaluate(wt[1:-1] - 1e-9)
+        after = m.evaluate(wt[1:-1] + 1e-9)
+        for x, y, tol in zip(before, after, (1e-8, 1e-6, 1e-4)):
+            assert np.abs(x - y).max() < tol
+        assert np.allclose(m.evaluate(wt)[0], q, atol=1e-9)  # it passes every waypoint exactly
+        assert res.ruckig_calls == 0
+
+
+def test_pieces_travel_and_range_match_dense_samples(panda):
+    tp = TimeParametrizer()
+    t, q, T_tcp = paths(panda)[1]
+    res = tp.follow(t, q, T_tcp)
+    m, wt = res.motion, res.waypoint_times
+    dense_tv = np.zeros_like(res.tv)
+    for i in range(len(wt) - 1):
+        Q = m.evaluate(np.linspace(wt[i], wt[i + 1] - 1e-12, 20001))[0]
+        dense_tv[i] = np.abs(np.diff(Q, axis=0)).sum(axis=0)
+    assert np.all(res.tv >= dense_tv - 1e-12)  # a bound the collision check relies on
+    assert np.allclose(res.tv, dense_tv, rtol=1e-6, atol=1e-9)  # and exact
+    # Travel between any two times (what the collision check's splits use) is exact too.
+    rng = np.random.default_rng(0)
+    ta, tb = np.sort(rng.uniform(0.0, m.duration, (2, 5)), axis=0)
+    c = m.travel_to(np.concatenate([ta, tb]))
+    for k in range(5):
+        Q = m.evaluate(np.linspace(ta[k], tb[k], 20001))[0]
+        assert np.allclose(c[5 + k] - c[k], np.abs(np.diff(Q, axis=0)).sum(axis=0), rtol=1e-6, atol=1e-9)
+    # The position-limit check's bound: within an interval no joint gets beyond both waypoints
+    # by more than half its travel in excess of their distance.
+    for i in range(len(wt) - 1):
+        Q = m.evaluate(np.linspace(wt[i], wt[i + 1], 2001))[0]
+        slack = 0.5 * (res.tv[i] - np.abs(q[i + 1] - q[i]))
+        assert np.all(Q.max(axis=0) <= np.maximum(q[i], q[i + 1]) + slack + 1e-12)
+        assert np.all(Q.min(axis=0) >= np.minimum(q[i], q[i + 1]) - slack - 1e-12)
+
+
+def test_a_path_beyond_a_position_limit_is_a_timing_error():
+    from executive.motion.timing import TimingError
+
+    lim = Limits()
+    q = np.tile(HOME, (5, 1))
+    q[:, 3] = np.linspace(-2.0, lim.q_max[3] + 0.01, 5)  # joint 4 ends past its upper limit
+    with pytest.raises(TimingError) as e:
+        TimeParametrizer(lim).follow(np.arange(5.0), q)
+    assert "position limits" in e.value.reason and e.value.sample == 3
+
+
+def test_trajectories_are_sampled_only_when_read(panda):
+    tp = TimeParametrizer()
+    t, q, T_tcp = paths(panda)[0]
+    res = tp.follow(t, q, T_tcp)
+    tr = res.trajectory
+    assert not tr.sampled and tr.duration == pytest.approx(res.waypoint_times[-1])
+    assert tr.q.shape == (len(tr.t), 7) and tr.sampled
+    assert np.allclose(tr.q[1:-1], res.motion.evaluate(tr.t[1:-1])[0], atol=1e-12)
+    qs, dqs = tr.sample(0.5 * tr.duration)
+    q_ref, dq_ref, _ = res.motion.evaluate(np.array([0.5 * tr.duration]))
+    assert np.abs(qs - q_ref[0]).max() < 1e-5 and np.abs(dqs - dq_ref[0]).max() < 1e-2
 
 
 def test_stop_from_full_speed_comes_to_rest_within_the_limits():
@@ -157,3 +241,18 @@ def test_a_state_ruckig_refuses_is_a_timing_error():
 
     with pytest.raises(TimingError):
         stop_trajectory(HOME, np.full(7, np.nan), np.zeros(7))
+
+
+def test_holds_rest_at_the_path_ends(panda):
+    tp = TimeParametrizer()
+    t, q, T_tcp = paths(panda)[0]
+    plain = tp.follow(t, q, T_tcp)
+    held = tp.follow(t, q, T_tcp, hold=(0.3, 0.5), speed=0.5)
+    wt = held.waypoint_times
+    assert wt[0] == pytest.approx(0.6) and held.trajectory.duration == pytest.approx(wt[-1] + 1.0)
+    tr = held.trajectory
+    before, after = tr.t < wt[0] - 1e-9, tr.t > wt[-1] + 1e-9
+    assert np.abs(tr.q[before] - q[0]).max() == 0.0 and np.abs(tr.q[after] - q[-1]).max() < 1e-12
+    assert np.abs(tr.dq[before | after]).max() < 1e-12
+    assert_within(tr, tp.limits)
+    assert plain.waypoint_times[0] == 0.0 and held.tv.shape == plain.tv.shape

@@ -1,4 +1,4 @@
-"""Collision model: the Panda (and what it holds) against the scene's boxes, with python-fcl.
+"""Collision model: the Panda (and what it holds) against the scene's boxes; python-fcl decides.
 
 Robot geometry is the URDF's own collision geometry: each link's collision mesh as an FCL
 convex hull (the example-robot-data meshes are convex to within 1 mm, so the hull is the mesh)
@@ -6,25 +6,28 @@ and the fingers' eight URDF boxes, placed by pinocchio's FK. The held object is 
 the TCP. The scene is boxes (:class:`~executive.scene.BoxPart`): table, container parts, lids at
 their angles, and free blocks named by their block id (role ``"block"``).
 
-A configuration passes when every non-allowed (body, obstacle) pair is at least ``clearance``
-apart. Motion between two checked configurations ``a``, ``b`` is covered by a distance bound: no
-robot point moves farther than ``delta = sum_j TV_j * rho_j``, where ``TV_j`` is joint j's total
-variation between them along the motion actually executed (the timed trajectory, or a straight
-joint segment) and ``rho_j`` bounds the distance of anything distal from joint j's axis
-(computed from the model). The motion is therefore free if ``L_a + L_b - 2 clearance >= delta``,
-with ``L`` the smallest robot-scene distance at a configuration. Where the bound fails, the
-motion is split at configurations it passes through (FK at each) until every piece is proven
-free or a configuration collides; a motion through a wall thinner than the waypoint spacing is
-caught. Between two consecutive 1 kHz samples that both keep the clearance the clearance may
-be undercut by at most half of that sample step's bound (under 1 mm at the velocity limits), but
-never down to contact.
+**A configuration** passes when every non-allowed (body, obstacle) pair is at least
+``clearance`` apart. Lower bounds on the pair distances come from numpy, for all configurations
+at once (:mod:`executive.motion.bounds`: one bounding sphere per body, then the body's vertices
+projected on the box's axes, exact when the box's closest feature is a face); a pair whose bound
+stays below the clearance gets python-fcl's exact distance, so only FCL reports a collision.
 
-Speed: plain python-fcl costs 55-85 us per configuration, mostly setting transforms from Python.
-Here a vectorised numpy broadphase (one bounding sphere per body against every box's OBB, all
-configurations at once, then 2-10 finer spheres per body for the pairs left) gives lower bounds
-on the pair distances, and FCL distance queries run only for the pairs whose bound is too small
-to prove the configuration (and its share of the adjacent motion) free. Not modelled:
-self-collision of the arm, the held object against the arm, and a lid moving with the hand.
+**The motion between** two checked configurations a and b: per body, with ``L`` its smallest
+distance to a blocked obstacle, the motion keeps the clearance if
+``L(a) + L(b) - 2 clearance >= delta``, where delta is the smallest of three rigorous bounds
+(:mod:`executive.motion.bounds`): joint travel times worst-case lever arms; joint travel times
+the body's actual distances from the joint axes (plus what the later joints can change them by);
+and, for a timed trajectory, the chord bound: how far the body's points are apart at a and b
+plus h^2/4 times a bound on their acceleration (from the joints' peak velocity and acceleration
+in the interval). Where no bound proves an interval it is split at the trajectory's own control
+samples (the configurations the robot will be sent, FK at each), breadth first, until every
+piece is proven or a configuration collides; a motion through a wall thinner than the waypoint
+spacing is caught. So every configuration the robot passes through keeps the clearance, except
+between two consecutive 1 kHz samples that both keep it, where it may be undercut by at most half
+of that step's bound (under 1 mm at the velocity limits), never down to contact.
+
+Not modelled: self-collision of the arm, the held object against the arm, and a lid moving with
+the hand.
 """
 
 from __future__ import annotations
@@ -32,16 +35,21 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from typing import Callable
 from pathlib import Path
 
 import fcl
 import numpy as np
+import pinocchio as pin
 
 from executive import geometry as g
+from executive.motion import bounds
 from executive.motion.allowed import HELD, AllowedContacts
 from executive.motion.kinematics import FINGER_LINKS, MAX_OPENING, Panda, resolve_package_uri
+from executive.motion.piecewise import JerkPieces
 from executive.scene import BoxPart, Scene
 
+MAX_CUTS = 16  # most pieces one step of the interval splitting cuts a piece into
 MOUNT: frozenset[tuple[str, str]] = frozenset({("panda_link0", "table")})
 """Contacts that are never collisions: the base stands on the table."""
 
@@ -137,34 +145,6 @@ class _Geom:
     points: np.ndarray  # its vertices in its own frame (for bounds)
     edges: np.ndarray  # (E, 2) vertex index pairs of its edges
 
-    def spheres(self) -> list[tuple[np.ndarray, float]]:
-        """Spheres (centre in the body frame, radius) whose union contains this convex piece.
-
-        The piece is cut into slabs along its longest axis; each slab's part of the convex
-        piece is the hull of the vertices inside the slab and of the edges' crossings with the
-        slab's two planes, so a sphere around those points contains it.
-        """
-        pts = (self.T_body[:3, :3] @ self.points.T).T + self.T_body[:3, 3]
-        ext = pts.max(0) - pts.min(0)
-        order = np.argsort(ext)[::-1]
-        k = int(np.clip(np.round(1.5 * ext[order[0]] / max(ext[order[1]], 1e-6)), 1, 4))
-        u = pts[:, order[0]]
-        cuts = np.linspace(u.min(), u.max(), k + 1)
-        a, b = pts[self.edges[:, 0]], pts[self.edges[:, 1]]
-        ua, ub = u[self.edges[:, 0]], u[self.edges[:, 1]]
-        out = []
-        for m in range(k):
-            lo, hi = cuts[m], cuts[m + 1]
-            sel = [pts[(u >= lo - 1e-12) & (u <= hi + 1e-12)]]
-            for plane in (lo, hi):
-                cross = (ua - plane) * (ub - plane) < 0
-                f = (plane - ua[cross]) / (ub[cross] - ua[cross])
-                sel.append(a[cross] + f[:, None] * (b[cross] - a[cross]))
-            ps = np.concatenate(sel)
-            c = 0.5 * (ps.min(0) + ps.max(0))
-            out.append((c, float(np.linalg.norm(ps - c, axis=1).max())))
-        return out
-
 
 @dataclass
 class _Body:
@@ -178,8 +158,6 @@ class _Body:
     centre: np.ndarray = field(default_factory=lambda: np.zeros(4))  # bounding sphere, joint frame
     radius: float = 0.0
     reach: float = 0.0  # farthest point from the joint's origin
-    sphere_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # finer spheres, joint frame
-    sphere_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def finish(self) -> "_Body":
         pts = np.concatenate([(gm.T_body[:3, :3] @ gm.points.T).T + gm.T_body[:3, 3] for gm in self.geoms])
@@ -187,9 +165,6 @@ class _Body:
         c = 0.5 * (lo + hi)
         self.radius = float(np.linalg.norm(pts - c, axis=1).max())
         self.centre = self.T_joint_body @ np.append(c, 1.0)
-        fine = [sp for gm in self.geoms for sp in gm.spheres()]
-        self.sphere_c = np.array([self.T_joint_body @ np.append(cc, 1.0) for cc, _ in fine])
-        self.sphere_r = np.array([r for _, r in fine])
         pj = (self.T_joint_body[:3, :3] @ pts.T).T + self.T_joint_body[:3, 3]
         self.reach = float(np.linalg.norm(pj, axis=1).max())
         self.T_joint_geoms = np.array([self.T_joint_body @ gm.T_body for gm in self.geoms])
@@ -268,17 +243,22 @@ class _World:
     half: np.ndarray  # (O, 3)
     blocked: np.ndarray  # (B, O) True where a contact is not allowed
     joint_of: np.ndarray  # (B,) joint index per body
-    centres: np.ndarray  # (B, 4)
+    centres: np.ndarray  # (B, 4) bounding spheres (joint frame)
     radii: np.ndarray  # (B,)
-    rho: np.ndarray  # (7,) distance bound per joint (m/rad)
-    sphere_c: np.ndarray  # (B, S, 4) finer spheres per body (joint frame), padded
-    sphere_r: np.ndarray  # (B, S) their radii; padding is -inf (never a candidate)
-    R_cat: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))  # (3, 3 O): R_o side by side
-    cR: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (3 O,): c_o R_o
+    rho: np.ndarray  # (7,) distance bound of anything from each joint (m/rad)
+    rho_b: np.ndarray  # (B, 7) the same per body (0 for joints after the body's own)
+    moves: np.ndarray  # (B, 7) whether joint j moves body b
+    verts: np.ndarray  # (B, 3, V) every body's vertices as columns (joint frame), padded with repeats
+    R_cols: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))  # (3, 3 O): x columns, y columns, z columns
+    cR: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))  # (3, O): c_o R_o
+    half_t: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))  # (3, O)
+    free: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))  # (B, O) ~blocked
 
     def __post_init__(self) -> None:
-        self.R_cat = self.R.transpose(1, 0, 2).reshape(3, -1)
-        self.cR = np.einsum("oj,oji->oi", self.c, self.R).ravel()
+        self.R_cols = self.R.transpose(1, 2, 0).reshape(3, -1)  # [row, (column, obstacle)]
+        self.cR = np.einsum("oj,oji->io", self.c, self.R)
+        self.half_t = np.ascontiguousarray(self.half.T)
+        self.free = ~self.blocked
 
 
 class CollisionChecker:
@@ -351,93 +331,161 @@ class CollisionChecker:
             for key, name in allowed.pairs | MOUNT:
                 if key == body.key and name in col:
                     blocked[b, col[name]] = False
-        # rho_j: anything attached at joint k >= j is at most (hops j+1..k) + reach away from j.
-        rho = np.zeros(7)
-        for b in bodies:
-            for j in range(1, b.joint + 1):
-                rho[j - 1] = max(rho[j - 1], self._hops[j:b.joint].sum() + b.reach)
-        n_s = max(len(b.sphere_r) for b in bodies)
-        sc = np.zeros((len(bodies), n_s, 4))
-        sc[..., 3] = 1.0
-        sr = np.full((len(bodies), n_s), -np.inf)
+        # rho: anything attached at joint k >= j is at most (hops j+1..k) + reach away from j.
+        rho_b = np.zeros((len(bodies), 7))
         for k, b in enumerate(bodies):
-            sc[k, :len(b.sphere_r)] = b.sphere_c
-            sr[k, :len(b.sphere_r)] = b.sphere_r
+            for j in range(1, b.joint + 1):
+                rho_b[k, j - 1] = self._hops[j:b.joint].sum() + b.reach
+        pts = [np.concatenate([(T[:3, :3] @ gm.points.T).T + T[:3, 3] for gm, T in zip(b.geoms, b.T_joint_geoms)])
+               for b in bodies]
+        n_v = max(len(p) for p in pts)
+        verts = np.array([np.concatenate([p, np.repeat(p[:1], n_v - len(p), axis=0)]).T for p in pts])
+        joint_of = np.array([b.joint for b in bodies])
         return _World(
             bodies, names, [self._box(o) for o in obs], Ts[:, :3, :3], Ts[:, :3, 3],
             np.array([o.half for o in obs], float).reshape(-1, 3), blocked,
-            np.array([b.joint for b in bodies]), np.array([b.centre for b in bodies]),
-            np.array([b.radius for b in bodies]), rho, sc, sr,
+            joint_of, np.array([b.centre for b in bodies]), np.array([b.radius for b in bodies]),
+            rho_b.max(axis=0), rho_b, (np.arange(1, 8)[None, :] <= joint_of[:, None]).astype(float), verts,
         )
 
     # --- checks -------------------------------------------------------------------------
-    def check_path(self, motion: "Motion", joints: np.ndarray, world: _World) -> Hit | None:
-        """The first hit along a motion; ``joints`` are the frames at its waypoints."""
+    def check_path(self, motion: "Motion", joints: np.ndarray | None, world: _World) -> Hit | None:
+        """The first hit along a motion; ``joints`` are the frames at its waypoints (None: FK here).
+
+        Per body b, the motion between waypoints a and b is free when
+        ``L_b(a) + L_b(b) - 2 clearance >= delta_b``, ``L_b`` the body's smallest distance to a
+        blocked obstacle and ``delta_b`` the bound on how far it moves (:func:`bounds.motion_bound`);
+        where that fails the interval is split (:meth:`_split`).
+        """
         if len(world.names) == 0 or len(motion.q) == 0:
             return None
-        delta = motion.seg_tv @ world.rho  # (N-1,) motion bound per waypoint interval
-        side = np.zeros(len(motion.q))
+        if joints is None:
+            joints = self._frames(motion.q)
+        P = self._centres(joints, world)
+        # First the cheap bound (each joint's worst-case lever arm), refined below only where
+        # it cannot prove an interval.
+        delta = motion.seg_tv @ world.rho_b.T  # (N-1, B)
+        side = np.zeros(P.shape[:2])
         if len(delta):
             side[:-1] = delta
             side[1:] = np.maximum(side[1:], delta)
-        L, pair = self._clearance(joints, world, self.clearance + 0.5 * side)
-        first_bad = np.flatnonzero(L < self.clearance)
+        c = self.clearance
+        L, near = self._clearance(joints, P, world, c + 0.5 * side)
+        first_bad = np.flatnonzero(L.min(axis=1) < c)
         stop = int(first_bad[0]) if len(first_bad) else len(L)
-        open_ = [int(i) for i in np.flatnonzero(L[:-1] + L[1:] - 2 * self.clearance < delta) if i < stop]
-        hit = self._split(motion, open_, L, world) if open_ else None
-        if hit is not None:
-            return hit
-        return self._hit(stop, False, pair[stop], L[stop], world) if stop < len(L) else None
+        open_ = np.flatnonzero((L[:-1] + L[1:] - 2 * c < delta).any(axis=1))
+        open_ = open_[open_ < stop]
+        if len(open_):
+            # The bounds from the bodies' actual distances from the joint axes at both ends,
+            # and from how far they actually moved between them.
+            ends = np.union1d(open_, open_ + 1)
+            D = np.zeros((len(P), P.shape[1], 7))
+            D[ends] = bounds.axis_distances(P[ends], world.radii, joints[ends], world.moves)
+            R = np.zeros(P.shape + (3,))  # (N, B, 3, 3) body rotations, where needed
+            R[ends] = joints[ends][:, world.joint_of, :3, :3]
+            z = np.zeros(len(open_), int)
+            delta[open_] = self._motion_bound(motion, open_, z, motion.steps(open_), motion.seg_tv[open_],
+                                              (D[open_], D[open_ + 1]), (P[open_], P[open_ + 1]), (R[open_], R[open_ + 1]), world)
+            open_ = open_[(L[open_] + L[open_ + 1] - 2 * c < delta[open_]).any(axis=1)]
+            hit = self._split(motion, open_, (L, D, P, R), delta, world) if len(open_) else None
+            if hit is not None:
+                return hit
+        if stop < len(L):
+            b = int(L[stop].argmin())
+            return self._hit(stop, False, b, int(near[stop, b]), float(L[stop, b]), world)
+        return None
 
-    def _split(self, motion: "Motion", intervals: list[int], L: np.ndarray, world: _World) -> Hit | None:
+    @staticmethod
+    def _motion_bound(motion: "Motion", iv: np.ndarray, ka: np.ndarray, kb: np.ndarray, tv: np.ndarray,
+                      D: tuple, P: tuple, R: tuple, world: _World) -> np.ndarray:
+        """(K, B) the tighter of the two motion bounds of K pieces (see :mod:`executive.motion.bounds`).
+
+        ``D``, ``P``, ``R``: (start, end) axis distances, sphere centres and body rotations.
+        """
+        axis = bounds.motion_bound(tv, D[0], D[1], world.rho_b)
+        if not motion.has_peaks:
+            return axis
+        arm = bounds.reach(tv, D[0], D[1], world.rho_b)
+        moved = bounds.moved(P[0], P[1], R[0], R[1], world.radii)
+        chord = bounds.chord_bound(moved, motion.duration(iv, ka, kb), motion.speed[iv], motion.accel[iv], arm, world.rho_b)
+        return np.minimum(axis, chord)
+
+    def _split(self, motion: "Motion", intervals: np.ndarray, at: tuple, delta: np.ndarray, world: _World) -> Hit | None:
         """Prove the motion through waypoint ``intervals`` free by splitting it, or find a hit.
 
-        Each interval is represented by the configurations the motion passes through between
-        its two waypoints (with their cumulative total variation). Pieces the bound cannot
-        prove free are split at three configurations inside them, breadth first over all
-        intervals at once (one clearance query per level), until every piece is proven free
-        or some configuration collides; the hit in the earliest interval is reported.
+        A piece of an interval runs between two grid configurations of the motion (its control
+        samples) whose clearances are known. A piece the bound cannot prove free is cut into m
+        pieces, m from how much its bound exceeds the clearance at its ends, at grid
+        configurations; breadth first over all intervals at once (one clearance query per
+        level), until every piece is proven free or some configuration collides; the hit in
+        the earliest interval is reported. Two adjacent grid configurations are not split
+        (see the module docstring). ``at``: (L, D, P, R) at the waypoints.
         """
-        rho = world.rho
-        local = {i: motion.inside(i, float(motion.seg_tv[i] @ rho), self.min_segment) for i in intervals}
-        pieces = [(i, 0, len(local[i][0]) - 1, float(L[i]), float(L[i + 1])) for i in intervals]
+        c = self.clearance
+        iv = intervals
+        # Pieces as parallel arrays: interval, grid indices at both ends, and at both ends what
+        # the bounds need: L (B,), D (B, 7), P (B, 3), R (B, 3, 3).
+        p_iv, p_a, p_b = iv, np.zeros(len(iv), int), motion.steps(iv)
+        ends = [(x[iv], x[iv + 1]) for x in at]
+        dl = delta[iv]  # (K, B) motion bounds of the pieces
         best: Hit | None = None
-        while pieces:
-            todo, picks = [], []
-            for i, a, b, la, lb in pieces:
-                if best is not None and i >= best.sample:
-                    continue
-                cum = local[i][1]
-                dl = float((cum[b] - cum[a]) @ rho)
-                if la + lb - 2 * self.clearance >= dl or b - a < 2:
-                    continue  # proven free, or adjacent configurations: see the module docstring
-                mid = np.unique(np.linspace(a, b, 5).round().astype(int)[1:-1])
-                mid = mid[(mid > a) & (mid < b)]
-                todo.append((i, a, b, la, lb, dl, mid))
-                picks.extend(local[i][0][m] for m in mid)
-            if not todo:
-                break
-            joints = np.array([self.panda.joint_poses(x) for x in picks])
-            need = np.concatenate([np.full(len(t[6]), self.clearance + t[5] / 8) for t in todo])
-            Ls, pair = self._clearance(joints, world, need)
-            pieces, k = [], 0
-            for i, a, b, la, lb, dl, mid in todo:
-                Lm, pm = Ls[k:k + len(mid)], pair[k:k + len(mid)]
-                k += len(mid)
-                bad = np.flatnonzero(Lm < self.clearance)
-                if len(bad):
-                    if best is None or i < best.sample:
-                        best = self._hit(i, True, pm[bad[0]], Lm[bad[0]], world)
-                    continue
-                ends = [a, *mid.tolist(), b]
-                Le = [la, *Lm.tolist(), lb]
-                pieces.extend((i, ends[j], ends[j + 1], Le[j], Le[j + 1]) for j in range(len(ends) - 1))
-        return best
+        while True:
+            (la, lb) = ends[0]
+            room = la + lb - 2 * c
+            tight = (room < dl).any(axis=1) & (p_b - p_a >= 2)
+            if best is not None:
+                tight &= p_iv < best.sample
+            sel = np.flatnonzero(tight)
+            if len(sel) == 0:
+                return best
+            # Cuts per piece: enough for the bound to shrink below the room at the ends.
+            with np.errstate(divide="ignore"):
+                ratio = np.where(room[sel] > 0, dl[sel] / np.maximum(room[sel], 1e-12), np.inf).max(axis=1)
+            m = np.maximum(np.minimum(np.minimum(np.ceil(1.5 * ratio), MAX_CUTS), p_b[sel] - p_a[sel]), 2).astype(int)
+            # All configurations of a piece in order: its two ends and m - 1 cuts between.
+            own = np.repeat(np.arange(len(sel)), m + 1)
+            pos = np.arange(len(own)) - np.repeat(np.cumsum(m + 1) - (m + 1), m + 1)  # 0..m per piece
+            a_, b_ = p_a[sel][own], p_b[sel][own]
+            k = np.round(a_ + pos / np.repeat(m, m + 1) * (b_ - a_)).astype(int)
+            inner = (pos > 0) & (pos < np.repeat(m, m + 1))
+            cut_iv = p_iv[sel][own][inner]
+            need = c + 0.5 * (dl[sel] / m[:, None])[own[inner]]
+            frames = self._frames(motion.at(cut_iv, k[inner]))
+            Pm = self._centres(frames, world)
+            new = (self._clearance(frames, Pm, world, need), bounds.axis_distances(Pm, world.radii, frames, world.moves),
+                   Pm, frames[:, world.joint_of, :3, :3])
+            Lm, near = new[0]
+            bad = np.flatnonzero(Lm.min(axis=1) < c)
+            if len(bad):
+                first = bad[np.argmin(cut_iv[bad])]
+                if best is None or cut_iv[first] < best.sample:
+                    bb = int(Lm[first].argmin())
+                    best = self._hit(int(cut_iv[first]), True, bb, int(near[first, bb]), float(Lm[first, bb]), world)
+            # The new pieces: consecutive configurations of each split piece (repeated cuts drop out).
+            start, stop = pos == 0, ~inner & (pos > 0)
+            nodes = []
+            for (xa, xb), xm in zip(ends, (Lm, new[1], new[2], new[3])):
+                x = np.empty((len(own),) + xm.shape[1:])
+                x[start], x[stop], x[inner] = xa[sel], xb[sel], xm
+                nodes.append(x)
+            nxt = np.flatnonzero(~stop)  # each configuration but a piece's last starts a new piece
+            nxt = nxt[k[nxt + 1] > k[nxt]]
+            p_iv, p_a, p_b = p_iv[sel][own[nxt]], k[nxt], k[nxt + 1]
+            ends = [(x[nxt], x[nxt + 1]) for x in nodes]
+            if not motion.has_peaks:
+                dl = self._motion_bound(motion, p_iv, p_a, p_b, motion.travel(p_iv, p_a, p_b), ends[1], ends[2], ends[3], world)
+            else:
+                # The chord bound only, with the whole interval's joint travel bounding the lever
+                # arms (a piece travels no more than its interval): no travel query per level.
+                arm = bounds.reach(motion.seg_tv[p_iv], ends[1][0], ends[1][1], world.rho_b)
+                moved = bounds.moved(ends[2][0], ends[2][1], ends[3][0], ends[3][1], world.radii)
+                dl = bounds.chord_bound(moved, motion.duration(p_iv, p_a, p_b), motion.speed[p_iv], motion.accel[p_iv],
+                                        arm, world.rho_b)
 
     def check_config(self, q: np.ndarray, world: _World) -> list[Hit]:
         """Every pair closer than the clearance at one configuration."""
         joints = self.panda.joint_poses(q)[None]
-        lb = self._bounds(joints, world)[0]
+        lb = self._bounds(joints, self._centres(joints, world), world)[0]
         hits = []
         for b, o in zip(*np.nonzero(lb < self.clearance)):
             d = self._distance(joints[0], world, int(b), int(o))
@@ -456,37 +504,51 @@ class CollisionChecker:
                     best = (d, world.bodies[b].name, world.names[o])
         return best
 
-    def _bounds(self, joints: np.ndarray, world: _World) -> np.ndarray:
-        """(N, B, O) lower bounds on body-obstacle distances (inf where allowed)."""
-        Tj = joints[:, world.joint_of]  # (N, B, 4, 4)
-        P = (Tj[..., :3, :3] * world.centres[None, :, None, :3]).sum(-1) + Tj[..., :3, 3]  # (N, B, 3)
-        out = self._box_gap(P.reshape(-1, 3), world).reshape(P.shape[0], P.shape[1], -1) - world.radii[None, :, None]
-        out[:, ~world.blocked] = np.inf
-        return out
+    def _frames(self, q: np.ndarray) -> np.ndarray:
+        """(M, 8, 4, 4) joint frames at configurations ``q`` (M, 7), by pinocchio's FK."""
+        model, data = self.panda.model, self.panda.data
+        oMi = data.oMi
+        out = []
+        for x in q:
+            pin.forwardKinematics(model, data, x)
+            out.append([o.homogeneous for o in oMi.tolist()])
+        return np.array(out)
 
     @staticmethod
-    def _box_gap(P: np.ndarray, world: _World) -> np.ndarray:
-        """(M, O) distance from points (M, 3) to every obstacle box (0 inside).
+    def _centres(joints: np.ndarray, world: _World) -> np.ndarray:
+        """(N, B, 3) the bodies' bounding-sphere centres in the world."""
+        Tj = joints[:, world.joint_of]  # (N, B, 4, 4)
+        return (Tj[..., :3, :3] @ world.centres[:, :3, None])[..., 0] + Tj[..., :3, 3]
 
-        One matrix product takes every point into every box's frame: R_o^T (p - c_o) is
-        (p R_o) - (c_o R_o), with the R_o side by side in one (3, 3 O) matrix.
+    @staticmethod
+    def _bounds(joints: np.ndarray, P: np.ndarray, world: _World) -> np.ndarray:
+        """(N, B, O) lower bounds on body-obstacle distances (inf where allowed), one sphere per body."""
+        n, nb = P.shape[:2]
+        out = bounds.box_gaps(P.reshape(-1, 3), world.R_cols, world.cR, world.half_t).reshape(n, nb, -1)
+        out -= world.radii[None, :, None]
+        out[:, world.free] = np.inf
+        return out
+
+    def _clearance(self, joints: np.ndarray, P: np.ndarray, world: _World, need: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per configuration and body (M, B): a lower bound on its distance to the blocked
+        obstacles, and which obstacle; exact (FCL) where it is below the clearance.
+
+        Levels, each only for the pairs the previous one left below ``need`` (M, B) or (M,):
+        one sphere per body (all pairs), then the body's vertices projected on the box's axes
+        (:func:`bounds.separation`, exact when the box's closest feature is a face). Pairs still
+        below the clearance get FCL's exact distance, so a collision is reported only when FCL
+        confirms it. Above the clearance a lower bound is all the proofs need: a loose one costs
+        at most a split, while the exact distance of those pairs cost 95-380 FCL queries (1.5 ms
+        and more) per task and changed no decision on the benchmark.
         """
-        local = (P @ world.R_cat - world.cR).reshape(len(P), -1, 3)
-        return np.linalg.norm(np.maximum(np.abs(local) - world.half, 0.0), axis=-1)
-
-    def _clearance(self, joints: np.ndarray, world: _World, need: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per configuration: smallest distance (exact where the bounds are below ``need``), pair.
-
-        Three levels, each only for what the previous one could not clear: one sphere per body
-        (all pairs), a few finer spheres per body (those pairs), FCL's exact distance (the rest).
-        """
-        lb = self._bounds(joints, world)
-        n = lb.shape[0]
-        ci, cb, co = np.nonzero(lb < need[:, None, None])
+        lb = self._bounds(joints, P, world)
+        if need.ndim == 1:
+            need = np.broadcast_to(need[:, None], lb.shape[:2])
+        ci, cb, co = np.nonzero(lb < need[:, :, None])
         if len(ci):
-            fine = self._fine_bounds(joints, world, ci, cb, co)
-            lb[ci, cb, co] = np.maximum(lb[ci, cb, co], fine)
-            keep = fine < need[ci]
+            sep = bounds.separation(world.verts[cb], joints[ci, world.joint_of[cb]], world.R[co], world.c[co], world.half[co])
+            lb[ci, cb, co] = np.maximum(lb[ci, cb, co], sep)
+            keep = sep < self.clearance  # FCL decides what the bounds cannot clear
             ci, cb, co = ci[keep], cb[keep], co[keep]
         last = (-1, -1)
         for i, b, o in zip(ci.tolist(), cb.tolist(), co.tolist()):
@@ -494,19 +556,7 @@ class CollisionChecker:
                 self._place(joints[i], world.bodies[b])
                 last = (i, b)
             lb[i, b, o] = self._query(world.bodies[b], world.objects[o])
-        flat = lb.reshape(n, -1)
-        arg = flat.argmin(axis=1)
-        no = lb.shape[2]
-        return flat[np.arange(n), arg], np.stack([arg // no, arg % no], axis=1)
-
-    def _fine_bounds(self, joints: np.ndarray, world: _World, ci, cb, co) -> np.ndarray:
-        """Lower bounds on the distance of candidate pairs from the bodies' finer spheres."""
-        Tj = joints[ci, world.joint_of[cb]]  # (K, 4, 4)
-        P = (Tj[:, None, :3, :3] * world.sphere_c[cb][:, :, None, :3]).sum(-1) + Tj[:, None, :3, 3]  # (K, S, 3)
-        d = P - world.c[co][:, None]  # each candidate against its own obstacle only
-        local = (d[..., :, None] * world.R[co][:, None]).sum(axis=-2)  # R^T d
-        gap = np.linalg.norm(np.maximum(np.abs(local) - world.half[co][:, None], 0.0), axis=-1)  # (K, S)
-        return (gap - world.sphere_r[cb]).min(axis=1)
+        return lb.min(axis=2), lb.argmin(axis=2)
 
     def _distance(self, joints_n: np.ndarray, world: _World, b: int, o: int) -> float:
         """FCL distance between body ``b`` (at joint frames ``joints_n``) and obstacle ``o``."""
@@ -534,72 +584,123 @@ class CollisionChecker:
         return best
 
     @staticmethod
-    def _hit(i: int, between: bool, pair: np.ndarray, d: float, world: _World) -> Hit:
-        return Hit(i, between, world.bodies[int(pair[0])].name, world.names[int(pair[1])], float(d))
+    def _hit(i: int, between: bool, b: int, o: int, d: float, world: _World) -> Hit:
+        return Hit(i, between, world.bodies[b].name, world.names[o], d)
 
 
 class Motion:
     """A motion through joint waypoints, as the collision check needs it.
 
     ``q`` (N, 7) are the waypoints, ``seg_tv`` (N-1, 7) a bound on each joint's total variation
-    (the distance it travels, back and forth counted) between consecutive waypoints, and
-    :meth:`inside` lists configurations the motion passes through inside an interval.
+    (the distance it travels, back and forth counted) between consecutive waypoints. Inside
+    interval ``i`` the motion passes through configurations on a grid of :meth:`steps` steps
+    (index 0 is waypoint i, ``steps`` is waypoint i+1): :meth:`at` gives them, :meth:`travel`
+    bounds the joint travel between two of them. All three take arrays (one entry per query,
+    any intervals), so one call serves a whole level of the check's splitting.
     """
+
+    has_peaks = False  # whether speed and accel (bounds on |joint velocity| and |acceleration| per interval) exist
 
     def __init__(self, q: np.ndarray, seg_tv: np.ndarray) -> None:
         self.q = np.asarray(q, float)
         self.seg_tv = np.asarray(seg_tv, float)
 
     @classmethod
-    def linear(cls, q: np.ndarray) -> "Motion":
-        """Straight joint-space segments between waypoints ``q`` (N, 7)."""
-        return _Linear(q, np.abs(np.diff(np.asarray(q, float), axis=0)))
+    def linear(cls, q: np.ndarray, steps: int = 1024) -> "Motion":
+        """Straight joint-space segments between waypoints ``q`` (N, 7), ``steps`` grid steps each."""
+        return _Linear(q, np.abs(np.diff(np.asarray(q, float), axis=0)), steps)
 
     @classmethod
-    def sampled(cls, q: np.ndarray, seg_tv: np.ndarray, t: np.ndarray, Q: np.ndarray, dQ: np.ndarray,
-                wp_times: np.ndarray, a_max: np.ndarray) -> "Motion":
-        """A timed trajectory (samples ``t``, ``Q``, ``dQ``) through ``q`` at ``wp_times``."""
-        return _Sampled(q, seg_tv, t, Q, dQ, wp_times, a_max)
+    def timed(cls, q: np.ndarray, seg_tv: np.ndarray, motion: JerkPieces, wp_times: np.ndarray, rate: float,
+              peaks: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> "Motion":
+        """A timed trajectory through ``q`` at ``wp_times``: inside an interval, its samples at ``rate``.
 
-    def inside(self, i: int, delta: float, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-        """(configurations, cumulative total variation from waypoint i) from waypoint i to i+1.
-
-        Both arrays include the two waypoints as their first and last rows. Consecutive rows are
-        close enough (``resolution`` m of motion bound, or one control sample) not to be split.
+        ``peaks()`` gives (N-1, 7) bounds on the joints' |velocity| and |acceleration| per
+        interval (asked for only when needed, e.g. :meth:`executive.motion.timing.TimedPath.peaks`);
+        with them the check can also use the chord bound (:func:`bounds.chord_bound`).
         """
+        return _Timed(q, seg_tv, motion, wp_times, rate, peaks)
+
+    def duration(self, iv: np.ndarray, ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
+        """(M,) time from grid index ``ka`` to ``kb`` of intervals ``iv`` (timed motions only)."""
+        raise NotImplementedError
+
+    def steps(self, iv: np.ndarray) -> np.ndarray:
+        """Grid steps of intervals ``iv``."""
+        raise NotImplementedError
+
+    def at(self, iv: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """(M, 7) configurations at grid indices ``k`` of intervals ``iv``."""
+        raise NotImplementedError
+
+    def travel(self, iv: np.ndarray, ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
+        """(M, 7) bound on each joint's travel from grid index ``ka`` to ``kb`` of intervals ``iv``."""
         raise NotImplementedError
 
 
 class _Linear(Motion):
-    def inside(self, i: int, delta: float, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-        m = int(min(max(np.ceil(delta / resolution), 2), 1024))
-        f = np.linspace(0.0, 1.0, m + 1)[:, None]
-        return self.q[i] + f * (self.q[i + 1] - self.q[i]), f * self.seg_tv[i]
+    def __init__(self, q: np.ndarray, seg_tv: np.ndarray, steps: int) -> None:
+        super().__init__(q, seg_tv)
+        self.n = int(steps)
+
+    def steps(self, iv: np.ndarray) -> np.ndarray:
+        return np.full(len(iv), self.n)
+
+    def at(self, iv: np.ndarray, k: np.ndarray) -> np.ndarray:
+        f = (np.asarray(k, float) / self.n)[:, None]
+        return self.q[iv] + f * (self.q[iv + 1] - self.q[iv])
+
+    def travel(self, iv: np.ndarray, ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
+        return (np.abs(kb - ka) / self.n)[:, None] * self.seg_tv[iv]
 
 
-class _Sampled(Motion):
-    """Waypoints of a timed trajectory; inside an interval, the trajectory's own 1 kHz samples.
+class _Timed(Motion):
+    """Waypoints of a timed trajectory; inside an interval, the control samples the robot will get.
 
-    Total variation between samples is that of the samples plus, per joint, a_max dt^2 / 4 for
-    each sign change of its velocity (what a reversal inside one sample step can hide).
+    Grid index k of interval i is its k-th control sample after waypoint i (times that are
+    multiples of 1/rate, the same samples as the robot's), the last index waypoint i+1.
+    Configurations are evaluated from the trajectory's pieces only where the check needs them,
+    and the travel between two of them is the pieces' exact total variation.
     """
 
-    def __init__(self, q, seg_tv, t, Q, dQ, wp_times, a_max) -> None:
+    def __init__(self, q, seg_tv, motion: JerkPieces, wp_times, rate: float, peaks=None) -> None:
         super().__init__(q, seg_tv)
-        self.t, self.Q, self.dQ = t, Q, dQ
+        self._peaks = peaks
+        self.has_peaks = peaks is not None
+        self.motion = motion
         self.wt = np.asarray(wp_times, float)
-        dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
-        self.eps = np.asarray(a_max, float) * dt * dt / 4
+        self.dt = 1.0 / rate
+        # First sample strictly after each waypoint, and how many lie strictly inside each interval.
+        first = np.floor((self.wt + 1e-9) / self.dt).astype(int) + 1
+        last = np.ceil((self.wt - 1e-9) / self.dt).astype(int) - 1  # last sample strictly before
+        self.first = first[:-1]
+        self.n = np.maximum(last[1:] - self.first + 1, 0) + 1
 
-    def inside(self, i: int, delta: float, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-        lo, hi = np.searchsorted(self.t, [self.wt[i] + 1e-9, self.wt[i + 1] - 1e-9])
-        pts = np.vstack([self.q[i], self.Q[lo:hi], self.q[i + 1]])
-        steps = np.abs(np.diff(pts, axis=0))
-        steps[[0, -1]] += self.eps  # partial steps at the waypoints: allow for a reversal
-        if hi > lo:
-            flips = np.diff(np.sign(self.dQ[lo:hi]), axis=0) != 0
-            steps[1:-1] += flips * self.eps
-        return pts, np.vstack([np.zeros((1, pts.shape[1])), np.cumsum(steps, axis=0)])
+    def _times(self, iv: np.ndarray, k: np.ndarray) -> np.ndarray:
+        t = (self.first[iv] + k - 1) * self.dt
+        t = np.where(k <= 0, self.wt[iv], t)
+        return np.where(k >= self.n[iv], self.wt[iv + 1], t)
+
+    def steps(self, iv: np.ndarray) -> np.ndarray:
+        return self.n[iv]
+
+    def at(self, iv: np.ndarray, k: np.ndarray) -> np.ndarray:
+        return self.motion.evaluate(self._times(iv, k))[0]
+
+    def travel(self, iv: np.ndarray, ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
+        c = self.motion.travel_to(np.concatenate([self._times(iv, ka), self._times(iv, kb)]))
+        return np.abs(c[len(iv):] - c[:len(iv)])
+
+    def duration(self, iv: np.ndarray, ka: np.ndarray, kb: np.ndarray) -> np.ndarray:
+        return np.abs(self._times(iv, kb) - self._times(iv, ka))
+
+    @property
+    def speed(self) -> np.ndarray:
+        return self._peaks()[0]
+
+    @property
+    def accel(self) -> np.ndarray:
+        return self._peaks()[1]
 
 
 _DIST_REQUEST = fcl.DistanceRequest()

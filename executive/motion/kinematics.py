@@ -156,7 +156,8 @@ class Panda:
 
 def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(position error in m, orientation error in rad) between arrays of poses (..., 4, 4)."""
-    dp = np.linalg.norm(T_a[..., :3, 3] - T_b[..., :3, 3], axis=-1)
+    d = T_a[..., :3, 3] - T_b[..., :3, 3]
+    dp = np.sqrt(np.einsum("...i,...i->...", d, d))
     # trace(Ra^T Rb) is the elementwise product summed: no matrix product needed.
-    c = ((T_a[..., :3, :3] * T_b[..., :3, :3]).sum(axis=(-2, -1)) - 1.0) / 2.0
-    return dp, np.arccos(np.clip(c, -1.0, 1.0))
+    c = (np.einsum("...ij,...ij->...", T_a[..., :3, :3], T_b[..., :3, :3]) - 1.0) * 0.5
+    return dp, np.arccos(np.minimum(np.maximum(c, -1.0), 1.0))

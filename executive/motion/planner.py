@@ -1,9 +1,11 @@
 """Plan one rule end to end: its parts (world-frame TCP paths and gripper actions) -> Plan.
 
-For every :class:`~executive.segment.CartesianPath`: waypoints -> IK (pinocchio) -> ruckig
-timing at 1 kHz -> collision check (python-fcl) of every waypoint and of the timed motion
-between them (so what is checked is what the robot will execute) -> the smoothed trajectory's
-deviation from the taught path, measured and reported.
+For every :class:`~executive.segment.CartesianPath`: waypoints -> IK (pinocchio) -> timing (a
+jerk-limited spline within the Panda's limits, ruckig where a start is not at rest) -> collision
+check (numpy bounds, python-fcl where they cannot decide) of every waypoint and of the timed
+motion between them, so what is checked is what the robot will execute. The trajectory is
+lazy: its 1 kHz samples are computed when it is executed. The smoothed trajectory's deviation
+from the taught path is measured on request (:attr:`Plan.deviation`).
 :class:`~executive.segment.GripperAction` parts pass through and change the planning scene:
 after a ``grasp`` the block nearest the TCP becomes the held object, after ``release``/``open``
 it stays where the TCP put it.
@@ -22,16 +24,17 @@ import numpy as np
 
 from executive.motion.allowed import AllowedContacts
 from executive.motion.collision import CollisionChecker, Hit, Motion, PlanningScene
-from executive.motion.ik import IKError, IKOptions, IKPath, PathIK, waypoints
+from executive.motion.deviation import path_deviation, worst
+from executive.motion.ik import IKError, IKOptions, IKPath, PathIK, resample
 from executive.motion.kinematics import Panda
 from executive.motion.limits import Limits
-from executive.motion.timing import TimedPath, TimeParametrizer, TimingError
-from executive.robot import JointTrajectory
+from executive.motion.timing import TimeParametrizer, TimingError
+from executive.robot import JointTrajectory, sample_times
 from executive.segment import CartesianPath, GripperAction, Part
 
 FailureKind = Literal["unreachable", "collision", "limits"]
+STAGES = ("waypoints", "ik", "timing", "collision")
 GRASP_REACH = 0.05  # m: a grasp holds the nearest block whose centre is this close to the TCP
-TCP_CHECKS = 8  # intervals per path whose TCP deviation is measured by FK
 
 
 class PlanningError(Exception):
@@ -61,9 +64,23 @@ class Plan:
     items: list[JointTrajectory | GripperAction]
     scene: PlanningScene  # the planning scene after the rule (held object, finger opening)
     q_end: np.ndarray
-    ms: dict[str, float] = field(default_factory=dict)  # per stage: waypoints, ik, collision, timing, deviation, total
-    deviation: dict[str, float] = field(default_factory=dict)  # max_joint_rad, max_tcp_mm, bound_mm
-    counts: dict[str, int] = field(default_factory=dict)  # waypoints, samples, fcl_queries
+    # Per stage (waypoints, ik, timing, collision, total): wall-clock ms, and "cpu/<stage>" this
+    # thread's CPU ms (what other processes on the machine inflate less).
+    ms: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)  # waypoints, samples, fcl_queries, ruckig_calls
+    # What the deviation report is computed from, when first asked for.
+    _paths: list[tuple] = field(default_factory=list, repr=False)
+    _deviation: dict[str, float] | None = field(default=None, repr=False)
+
+    @property
+    def deviation(self) -> dict[str, float]:
+        """max_joint_rad, max_tcp_mm, bound_mm over the rule's paths (:mod:`executive.motion.deviation`).
+
+        Computed on first access (about 0.3 ms per path): it is a report, not part of planning.
+        """
+        if self._deviation is None:
+            self._deviation = worst([path_deviation(*p) for p in self._paths])
+        return self._deviation
 
     @property
     def trajectories(self) -> list[JointTrajectory]:
@@ -89,10 +106,10 @@ class Planner:
     def plan(self, step: str, parts: list[Part], q_start: np.ndarray, scene: PlanningScene,
              allowed: AllowedContacts) -> Plan:
         """Plan every part of ``step`` from joint state ``q_start``. Raises :class:`PlanningError`."""
-        t_start = time.perf_counter()
-        ms = dict.fromkeys(("waypoints", "ik", "collision", "timing", "deviation"), 0.0)
-        dev = {"max_joint_rad": 0.0, "max_tcp_mm": 0.0, "bound_mm": 0.0}
-        counts = {"waypoints": 0, "samples": 0, "fcl_queries": 0}
+        t_start = (time.perf_counter(), time.thread_time())
+        ms = dict.fromkeys(STAGES + tuple("cpu/" + s for s in STAGES), 0.0)
+        dev: list[tuple] = []
+        counts = {"waypoints": 0, "samples": 0, "fcl_queries": 0, "ruckig_calls": 0}
         q = np.asarray(q_start, float).copy()
         items: list[JointTrajectory | GripperAction] = []
         queries0 = self.collision.checks
@@ -103,19 +120,21 @@ class Planner:
                 continue
             if not isinstance(part, CartesianPath):
                 raise TypeError(f"{step}: part {part!r} is neither a CartesianPath nor a GripperAction")
-            tr = self._path(step, part, q, scene, allowed, ms, dev, counts)
-            if tr is not None:
-                items.append(tr)
-                q = tr.q[-1].copy()
+            done = self._path(step, part, q, scene, allowed, ms, dev, counts)
+            if done is not None:
+                items.append(done[0])
+                q = done[1]
         counts["fcl_queries"] = self.collision.checks - queries0
-        ms["total"] = (time.perf_counter() - t_start) * 1e3
-        return Plan(step, items, scene, q, ms, dev, counts)
+        ms["total"], ms["cpu/total"] = 0.0, 0.0
+        _lap(ms, "total", t_start)
+        return Plan(step, items, scene, q, ms, counts, dev)
 
     # --- one path -----------------------------------------------------------------------
     def _path(self, step: str, part: CartesianPath, q: np.ndarray, scene: PlanningScene, allowed: AllowedContacts,
-              ms: dict, dev: dict, counts: dict) -> JointTrajectory | None:
-        clock = time.perf_counter()
-        t_wp, T_wp = waypoints(part.t, part.T, self.ik.opt)
+              ms: dict, dev: list, counts: dict) -> tuple[JointTrajectory, np.ndarray] | None:
+        clock = (time.perf_counter(), time.thread_time())
+        wp = resample(part.t, part.T, self.ik.opt)
+        t_wp, T_wp = wp.t, wp.T
         clock = _lap(ms, "waypoints", clock)
         try:
             ikp = self.ik.solve(t_wp, T_wp, q)
@@ -126,48 +145,21 @@ class Planner:
         if len(t_wp) < 2:
             return None
         try:
-            timed = self.timing.follow(ikp.t, ikp.q, ikp.T_tcp, speed=self.speed, name=part.name)
+            timed = self.timing.follow(ikp.t, ikp.q, speed=self.speed, name=part.name, cart_peaks=wp.peaks, hold=wp.hold)
         except TimingError as e:
             raise self._error(step, part, "limits", e.sample, t_wp, T_wp[e.sample], e.reason) from None
         clock = _lap(ms, "timing", clock)
-        traj = timed.trajectory
-        counts["samples"] += len(traj.t)
+        traj = timed.trajectory  # lazy: its 1 kHz samples are computed when it is executed
+        counts["ruckig_calls"] += timed.ruckig_calls
+        counts["samples"] += len(sample_times(traj.duration, self.timing.rate))
         world = self.collision.compile(scene, allowed)
-        motion = Motion.sampled(ikp.q, timed.tv, traj.t, traj.q, traj.dq, timed.waypoint_times, self.limits.ddq)
+        motion = Motion.timed(ikp.q, timed.tv, timed.motion, timed.waypoint_times, self.timing.rate, timed.peaks)
         hit = self.collision.check_path(motion, ikp.joints, world)
-        clock = _lap(ms, "collision", clock)
+        _lap(ms, "collision", clock)
         if hit is not None:
             raise self._collision(step, part, hit, t_wp, ikp)
-        self._deviation(part, ikp, timed, world.rho, dev)
-        _lap(ms, "deviation", clock)
-        return traj
-
-    def _deviation(self, part: CartesianPath, ikp: IKPath, timed: TimedPath, rho: np.ndarray, dev: dict) -> None:
-        """How far the smoothed trajectory strays from the planned path (reported, not enforced).
-
-        ``max_joint_rad``: from the straight joint segments between waypoints. ``bound_mm``: the
-        same as a bound on any robot point (sum_j dev_j * rho_j). ``max_tcp_mm``: the TCP's
-        distance from the taught Cartesian path at the same path time, by FK at the worst sample
-        of the ``TCP_CHECKS`` intervals with the largest bound. Safety does not depend on these: the collision check runs on
-        the timed trajectory itself.
-        """
-        if len(timed.deviation) == 0:
-            return
-        dev["max_joint_rad"] = max(dev["max_joint_rad"], float(timed.deviation.max()))
-        dev["bound_mm"] = max(dev["bound_mm"], float((timed.deviation @ rho).max()) * 1e3)
-        traj = timed.trajectory
-        wt = timed.waypoint_times
-        # FK at the worst sample of the intervals that stray most (by the bound): the TCP's
-        # largest deviation is among them, and FK for every interval would cost more.
-        bound = timed.deviation @ rho
-        top = np.argsort(bound)[-TCP_CHECKS:]
-        s = timed.worst_sample[top]
-        seg = np.clip(np.searchsorted(wt, traj.t[s], side="right") - 1, 0, len(wt) - 2)
-        f = (traj.t[s] - wt[seg]) / np.maximum(wt[seg + 1] - wt[seg], 1e-12)
-        t_path = ikp.t[seg] + f * (ikp.t[seg + 1] - ikp.t[seg])
-        want = np.stack([np.interp(t_path, part.t, part.T[:, k, 3]) for k in range(3)], axis=1)
-        got = np.array([self.panda.fk(x)[:3, 3] for x in traj.q[s]])
-        dev["max_tcp_mm"] = max(dev["max_tcp_mm"], float(np.linalg.norm(got - want, axis=1).max()) * 1e3)
+        dev.append((self.panda, part, ikp.t, timed, world.rho))
+        return traj, timed.motion.end[0].copy()
 
     # --- gripper --------------------------------------------------------------------------
     def _gripper(self, step: str, action: GripperAction, q: np.ndarray, scene: PlanningScene) -> PlanningScene:
@@ -204,7 +196,9 @@ def _path_sample(part: CartesianPath, t_wp: np.ndarray, i: int) -> int:
     return int(np.argmin(np.abs(np.asarray(part.t) - t)))
 
 
-def _lap(ms: dict, stage: str, since: float) -> float:
-    now = time.perf_counter()
-    ms[stage] += (now - since) * 1e3
+def _lap(ms: dict, stage: str, since: tuple[float, float]) -> tuple[float, float]:
+    """Add the wall-clock and this thread's CPU time since ``since`` to ``ms[stage]`` and ``ms["cpu/" + stage]``."""
+    now = (time.perf_counter(), time.thread_time())
+    ms[stage] += (now[0] - since[0]) * 1e3
+    ms["cpu/" + stage] += (now[1] - since[1]) * 1e3
     return now

@@ -1,25 +1,30 @@
-"""Time parametrisation with ruckig: joint waypoints -> a jerk-limited 1 kHz joint trajectory.
+"""Time parametrisation: joint waypoints -> a jerk-limited joint trajectory within the Panda's limits.
 
-Method (ruckig's community version has no intermediate waypoints):
+Method:
 
-1. Time-scale the waypoint path uniformly so that its finite-difference joint velocity,
-   acceleration and jerk, and its TCP speed and acceleration, stay below the limits (times a
-   headroom); the speed factor stretches (< 1) or compresses (> 1) the taught timing, never
-   past the limits.
-2. One ruckig call per waypoint interval: from the state reached at waypoint i to waypoint i+1
-   with the path's velocity and acceleration there, time-synchronised, no faster than the
-   scaled interval. Each interval ends exactly in the state the next one starts from, so the
-   trajectory is continuous in position, velocity and acceleration at every waypoint and the
-   velocity, acceleration and jerk limits hold exactly (ruckig's guarantee). Durations are
-   discretised to the 1 ms control period, so every waypoint falls on a sample.
-3. The 1 kHz samples are evaluated from ruckig's own piecewise-constant-jerk profiles, in
-   numpy for all intervals at once (calling ``Trajectory.at_time`` 1000 times a second of motion
-   from Python would cost more than the planning itself).
+1. **A C2 cubic spline through the waypoints** at the taught timing, at rest with zero
+   acceleration at both ends (one extra knot inside the first and the last interval, whose
+   positions are free, makes both end conditions possible). Its pieces have constant jerk, so
+   its velocity, acceleration and jerk peaks are known exactly; the taught timing is stretched
+   uniformly (the spline's shape does not change when its knots are scaled) until every peak is
+   within the limits times a headroom, and the taught TCP speed, acceleration and rotation rate
+   too. The speed factor stretches (< 1) or compresses (> 1) the taught timing, never past the
+   limits. Position, velocity and acceleration are continuous everywhere, and a rule starts and
+   ends at rest, so rules join continuously. A pause at either end of the path is a hold.
+2. **ruckig where the spline cannot start**: from a state that is not rest (given velocity or
+   acceleration, possibly outside the limits, which ruckig brakes first) into the spline's
+   state at waypoint 1, one time-synchronised call, no faster than the scaled interval; and for
+   :func:`stop_trajectory`. ruckig guarantees the limits there.
+3. **Pieces, not samples**: the result is :class:`~executive.motion.piecewise.JerkPieces`; the
+   1 kHz samples the robot needs are evaluated from them when the trajectory is executed
+   (:meth:`executive.robot.JointTrajectory.lazy`), and the collision check evaluates only what
+   it needs. Position limits are checked from the pieces' exact joint travel.
 
-A trajectory starts in the given state (rest by default) and ends at rest. Plans join at rest:
-a step's trajectory starts where the previous one stopped (v = a = 0 on both sides), and
-gripper actions happen at rest, so junctions are continuous in position, velocity and
-acceleration. :func:`stop_trajectory` brings the arm to rest from any state.
+The first design called ruckig for every waypoint interval. That cost about 40 us per call from
+Python plus reading its profiles, and its time-synchronised profiles for a small motion over a
+given duration accelerate and brake at the acceleration limit (measured: 4.5-12 rad/s^2 bursts
+in end intervals whose motion was a few mrad), while inside the path the spline's states are
+what ruckig was asked to reach anyway.
 """
 
 from __future__ import annotations
@@ -29,13 +34,20 @@ from dataclasses import dataclass
 import numpy as np
 import ruckig
 
+try:  # eigenpy ships with pinocchio; its LU solve is cheaper than numpy's general solve here
+    from eigenpy import PartialPivLU as _LU
+except ImportError:  # pragma: no cover - pinocchio always brings eigenpy
+    _LU = None
+
 from executive.motion.kinematics import pose_error
 from executive.motion.limits import Limits
+from executive.motion.piecewise import JerkPieces, shared
 from executive.robot import N_JOINTS, JointTrajectory
 
 RATE = 1000.0  # Hz, the Panda's control rate
-HEADROOM_V = 0.9  # fraction of the velocity limit the scaled path may use at a waypoint
-HEADROOM_A = 0.8  # the same for acceleration and jerk (ruckig needs room between waypoints)
+HEADROOM_V = 0.9  # fraction of the velocity limit the spline may use
+HEADROOM_A = 0.8  # the same for acceleration and jerk
+DEVIATION_POINTS = (0.25, 0.5, 0.75)  # where in each waypoint interval the deviation is measured
 
 
 class TimingError(Exception):
@@ -51,13 +63,120 @@ class TimingError(Exception):
 class TimedPath:
     """A timed joint trajectory and how it relates to its waypoints."""
 
-    trajectory: JointTrajectory
+    trajectory: JointTrajectory  # lazy: sampled at RATE from ``motion`` when first read
+    motion: JerkPieces
     waypoint_times: np.ndarray  # (N,) when the trajectory passes each waypoint (s)
     time_scale: float  # >= 1/speed: how much slower than the path's own timing
-    deviation: np.ndarray  # (N-1, 7) max |q(t) - linear interpolation| per interval and joint (rad)
-    worst_sample: np.ndarray  # (N-1,) sample index of the largest deviation in each interval
     ruckig_calls: int
-    tv: np.ndarray  # (N-1, 7) bound on each joint's travel (total variation) in each interval
+    tv: np.ndarray  # (N-1, 7) each joint's travel (total variation) in each interval, exact
+    waypoints: np.ndarray  # (N, 7) the joint waypoints it passes
+    first_piece: np.ndarray  # (N-1,) the motion's first piece in each waypoint interval
+    end_piece: int  # the first piece after the last waypoint
+    _peaks: tuple[np.ndarray, np.ndarray] | None = None
+
+    def peaks(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N-1, 7) each joint's largest |velocity| and |acceleration| in each interval, exact.
+
+        Computed on first use (the collision check needs them only where it refines a bound).
+        """
+        if self._peaks is None:
+            self._peaks = _peaks(self.motion, self.first_piece, self.end_piece)
+        return self._peaks
+
+    def deviation(self) -> tuple[np.ndarray, np.ndarray]:
+        """How far the trajectory strays from the straight joint segments between waypoints.
+
+        Returns (N-1, 7) the largest |q(t) - segment| per interval and joint, measured at
+        :data:`DEVIATION_POINTS` of each interval, and (N-1,) the time of the largest summed one
+        per interval. Computed on request: it is a report, not part of planning.
+        """
+        wt, q = self.waypoint_times, self.waypoints
+        if len(wt) < 2:
+            return np.zeros((0, N_JOINTS)), np.zeros(0)
+        f = np.array(DEVIATION_POINTS)
+        times = (wt[:-1, None] + f[None] * (wt[1:] - wt[:-1])[:, None]).ravel()
+        got = self.motion.evaluate(times)[0].reshape(len(wt) - 1, len(f), N_JOINTS)
+        line = q[:-1, None] + f[None, :, None] * (q[1:] - q[:-1])[:, None]
+        err = np.abs(got - line)
+        pick = err.sum(axis=2).argmax(axis=1)
+        return err.max(axis=1), times.reshape(len(wt) - 1, len(f))[np.arange(len(wt) - 1), pick]
+
+
+@dataclass
+class _Spline:
+    """The C2 cubic spline through waypoints, at rest (zero velocity and acceleration) at both
+    ends, at unit time scale. Knots: the waypoints and one more inside the first and the last
+    interval (their positions are free: what lets the spline start and end with zero
+    acceleration). Per knot interval k: q(s) = x_k + V_k s + A_k s^2 / 2 + c3_k s^3."""
+
+    knots: np.ndarray  # (K,) times
+    x: np.ndarray  # (K, 7) positions at the knots
+    V: np.ndarray  # (K, 7) velocities at the knots
+    A: np.ndarray  # (K, 7) accelerations at the knots
+    c3: np.ndarray  # (K-1, 7)
+    first_piece: np.ndarray  # (N-1,) first knot interval of each waypoint interval
+
+    def scale(self, inv_v: np.ndarray, inv_a: np.ndarray, inv_j: np.ndarray, start: int = 0) -> float:
+        """Smallest time scale k at which the spline from knot ``start`` on is within the limits
+        times the headroom. Velocity scales with 1/k, acceleration with 1/k^2, jerk with 1/k^3.
+        ``inv_v``, ``inv_a``, ``inv_j``: 1 / (headroom * limit) per joint.
+        """
+        V, A, c3 = self.V[start:], self.A[start:], self.c3[start:]
+        k_v = float(np.abs(V * inv_v).max())
+        k_a = float(np.abs(A * inv_a).max())
+        k_j = float(np.abs(c3 * (6.0 * inv_j)).max())
+        # Inside an interval |v| peaks where the acceleration A + 6 c3 s is zero, at
+        # v = V + A s / 2 (from v = V + A s + 3 c3 s^2 and 3 c3 s = -A / 2).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = A[:-1] / (-6.0 * c3)
+        inside = (s > 0.0) & (s < (self.knots[start + 1:] - self.knots[start:-1])[:, None])
+        if inside.any():
+            v_in = np.where(inside, V[:-1] + 0.5 * A[:-1] * s, 0.0)
+            k_v = max(k_v, float(np.abs(v_in * inv_v).max()))
+        return max(k_v, np.sqrt(k_a), np.cbrt(k_j))
+
+
+def _spline(t: np.ndarray, q: np.ndarray) -> _Spline:
+    """The C2 cubic spline through (t, q) (N >= 2), at rest with zero acceleration at both ends.
+
+    Unknowns: the velocities at the inner knots and the positions of the two extra knots;
+    equations: acceleration continuous at every inner knot and zero at both ends (a square,
+    banded system, the same for all joints).
+    """
+    n = len(q)
+    if n == 2:
+        tau = t[0] + (t[1] - t[0]) * np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])
+        known = np.array([0, 3])
+        first_piece = np.array([0])
+    else:
+        tau = np.concatenate([[t[0], 0.5 * (t[0] + t[1])], t[1:-1], [0.5 * (t[-2] + t[-1]), t[-1]]])
+        known = np.concatenate([[0], np.arange(2, n), [n + 1]])
+        first_piece = np.concatenate([[0], np.arange(2, n)])
+    K = len(tau)
+    e1, e2 = 1, K - 2  # the extra knots
+    h = tau[1:] - tau[:-1]
+    inv = 1.0 / h
+    inv2 = inv * inv
+    Vc = np.zeros((K, K))  # coefficients of the knot velocities, per equation
+    Xc = np.zeros((K, K))  # of the knot positions
+    r = np.arange(1, K - 1)
+    Vc[r, r - 1], Vc[r, r], Vc[r, r + 1] = 2.0 * inv[:-1], 4.0 * (inv[:-1] + inv[1:]), 2.0 * inv[1:]
+    Xc[r, r - 1], Xc[r, r], Xc[r, r + 1] = 6.0 * inv2[:-1], 6.0 * (inv2[1:] - inv2[:-1]), -6.0 * inv2[1:]
+    Vc[0, 1], Xc[0, 0], Xc[0, 1] = -2.0 * inv[0], -6.0 * inv2[0], 6.0 * inv2[0]  # zero acceleration at the start
+    Vc[-1, -2], Xc[-1, -2], Xc[-1, -1] = 2.0 * inv[-1], 6.0 * inv2[-1], -6.0 * inv2[-1]  # and at the end
+    M = np.concatenate([Vc[:, 1:-1], Xc[:, [e1, e2]]], axis=1)
+    u = _LU(M).solve(-(Xc[:, known] @ q)) if _LU is not None else np.linalg.solve(M, -(Xc[:, known] @ q))
+    x = np.empty((K, N_JOINTS))
+    x[known] = q
+    x[e1], x[e2] = u[-2], u[-1]
+    V = np.zeros((K, N_JOINTS))
+    V[1:-1] = u[:-2]
+    slope = (x[1:] - x[:-1]) * inv[:, None]
+    A = np.zeros((K, N_JOINTS))
+    A[:-1] = (6.0 * slope - 4.0 * V[:-1] - 2.0 * V[1:]) * inv[:, None]
+    A[0] = 0.0  # zero by the first equation, up to rounding
+    c3 = (V[:-1] + V[1:] - 2.0 * slope) * inv2[:, None]
+    return _Spline(tau, x, V, A, c3, first_piece)
 
 
 class TimeParametrizer:
@@ -65,6 +184,7 @@ class TimeParametrizer:
 
     def __init__(self, limits: Limits = Limits(), rate: float = RATE) -> None:
         self.limits = limits
+        self.rate = rate
         self.dt = 1.0 / rate
         self._otg = ruckig.Ruckig(N_JOINTS, self.dt)
         self._inp = ruckig.InputParameter(N_JOINTS)
@@ -74,39 +194,36 @@ class TimeParametrizer:
         inp.max_acceleration = limits.ddq.tolist()
         inp.max_jerk = limits.dddq.tolist()
         # Continuous durations: ruckig's discrete mode can jump to a far longer duration when
-        # the rounded one falls into a DOF's blocked interval (measured: 27 ms -> 655 ms). The
-        # waypoints therefore fall between control samples.
+        # the rounded one falls into a DOF's blocked interval (measured: 27 ms -> 655 ms).
         inp.synchronization = ruckig.Synchronization.Time
+        self._inv_v = 1.0 / (HEADROOM_V * limits.dq)
+        self._inv_a = 1.0 / (HEADROOM_A * limits.ddq)
+        self._inv_j = 1.0 / (HEADROOM_A * limits.dddq)
+        self._q_min, self._q_max = limits.q_min.copy(), limits.q_max.copy()
 
     # --- scaling ------------------------------------------------------------------------
-    def time_scale(self, t: np.ndarray, q: np.ndarray, tcp: np.ndarray | None = None, speed: float = 1.0) -> float:
-        """Smallest factor >= 1/speed that keeps the path's finite differences within limits."""
+    def time_scale(self, t: np.ndarray, q: np.ndarray, tcp: np.ndarray | None = None, speed: float = 1.0,
+                   cart_peaks: tuple[float, float, float] | None = None, spline: _Spline | None = None,
+                   start: int = 0) -> float:
+        """Smallest factor >= 1/speed that keeps the spline (and the TCP) within the limits.
+
+        The TCP's peaks are ``cart_peaks`` (speed m/s, acceleration m/s^2, rotation rate rad/s
+        of the taught path, see :func:`executive.motion.ik.resample`) or else finite
+        differences of the poses ``tcp`` at the waypoints. ``start``: the first spline knot
+        that is executed (2 when ruckig takes the first waypoint interval).
+        """
         if speed <= 0:
             raise ValueError(f"speed must be > 0, got {speed}")
         L = self.limits
-        k = 1.0 / speed
-        dt = np.diff(t)
-        if len(dt) == 0:
-            return k
-        v = np.diff(q, axis=0) / dt[:, None]
-        k = max(k, float(np.max(np.abs(v) / (HEADROOM_V * L.dq))))
-        if tcp is not None:
-            p = tcp[:, :3, 3]
-            vp = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
-            k = max(k, float(vp.max()) / (HEADROOM_V * L.cart_v))
-            _, ang = pose_error(tcp[:-1], tcp[1:])
-            k = max(k, float((ang / dt).max()) / (HEADROOM_V * L.rot_v))
-        if len(dt) >= 2:
-            mid = 0.5 * (dt[1:] + dt[:-1])
-            a = np.diff(v, axis=0) / mid[:, None]
-            k = max(k, float(np.sqrt(np.max(np.abs(a) / (HEADROOM_A * L.ddq)))))
-            if tcp is not None:
-                vv = np.diff(p, axis=0) / dt[:, None]
-                ap = np.linalg.norm(np.diff(vv, axis=0), axis=1) / mid
-                k = max(k, float(np.sqrt(ap.max() / (HEADROOM_A * L.cart_a))))
-            if len(dt) >= 3:
-                jk = np.diff(a, axis=0) / (0.5 * (mid[1:] + mid[:-1]))[:, None]
-                k = max(k, float(np.cbrt(np.max(np.abs(jk) / (HEADROOM_A * L.dddq)))))
+        if len(t) < 2:
+            return 1.0 / speed
+        sp = spline if spline is not None else _spline(t - t[0], q)
+        k = max(1.0 / speed, sp.scale(self._inv_v, self._inv_a, self._inv_j, start))
+        if cart_peaks is None and tcp is not None:
+            cart_peaks = cartesian_peaks(t, tcp)
+        if cart_peaks is not None:
+            v, a, w = cart_peaks
+            k = max(k, v / (HEADROOM_V * L.cart_v), w / (HEADROOM_V * L.rot_v), float(np.sqrt(a / (HEADROOM_A * L.cart_a))))
         return k
 
     # --- following waypoints ------------------------------------------------------------
@@ -119,178 +236,104 @@ class TimeParametrizer:
         dq0: np.ndarray | None = None,
         ddq0: np.ndarray | None = None,
         name: str = "",
+        cart_peaks: tuple[float, float, float] | None = None,
+        hold: tuple[float, float] = (0.0, 0.0),
     ) -> TimedPath:
-        """A 1 kHz trajectory through joint waypoints ``q`` (N, 7) taught at times ``t``.
+        """A trajectory through joint waypoints ``q`` (N, 7) taught at times ``t``.
 
-        ``tcp`` (N, 4, 4) are the TCP poses at the waypoints (for the Cartesian limits);
-        ``dq0``/``ddq0`` the state the trajectory starts in (default rest). Raises
-        :class:`TimingError`.
+        For the Cartesian limits: ``cart_peaks`` (the taught path's TCP speed, acceleration and
+        rotation rate) or else ``tcp`` (N, 4, 4), the TCP poses at the waypoints;
+        ``dq0``/``ddq0`` the state the trajectory starts in (default rest); ``hold``: s of rest
+        before the first and after the last waypoint (the path's pauses at its ends, scaled by
+        the speed factor; a start that is not at rest has none). The trajectory is lazy: its
+        1 kHz samples are computed when first read. Raises :class:`TimingError`.
         """
         t = np.asarray(t, float)
         q = np.asarray(q, float)
         n = len(q)
-        L = self.limits
         if n < 2:
             return self._still(q[0], name)
         t = _strictly_increasing(t)
-        k = self.time_scale(t, q, tcp, speed)
-        ts = (t - t[0]) * k
-        vel, acc = self._waypoint_states(ts, q, np.zeros(N_JOINTS) if dq0 is None else np.asarray(dq0, float))
-        acc[0] = np.zeros(N_JOINTS) if ddq0 is None else np.asarray(ddq0, float)
+        sp = _spline(t - t[0], q)
+        # ruckig only where the spline cannot start: from a state that is not rest (it may even
+        # be outside the limits: ruckig brakes first), into the spline's state at waypoint 1.
+        braking = dq0 is not None or ddq0 is not None
+        start = 2 if braking else 0
+        k = self.time_scale(t, q, tcp, speed, cart_peaks, sp, start if n > 2 else 0)
+        inv_k = 1.0 / k
+        rest = np.zeros(N_JOINTS)
+        if braking:
+            v0 = np.zeros(N_JOINTS) if dq0 is None else np.asarray(dq0, float)
+            a0 = np.zeros(N_JOINTS) if ddq0 is None else np.asarray(ddq0, float)
+            goal = (q[1], rest, rest) if n == 2 else (sp.x[2], sp.V[2] * inv_k, sp.A[2] * inv_k * inv_k)
+            d0, x0 = self._ruckig(0, (q[0], v0, a0), goal, (t[1] - t[0]) * k, True)
+            k0 = x0.shape[2]
+        else:
+            d0, k0 = 0.0, 0
+        spline = n > 2 or not braking
+        m = len(sp.knots) - 1 - start if spline else 0  # spline pieces executed
+        P = k0 + m
+        tt = np.empty((N_JOINTS, P + 1))
+        C = np.empty((4, N_JOINTS, P))  # p, v, a, j per joint and piece
+        tt[:, 0] = 0.0
+        if braking:
+            np.cumsum(x0[:, 0], axis=1, out=tt[:, 1:k0 + 1])
+            tt[:, k0] = d0  # time-synchronised: every joint ends together (up to rounding)
+            C[:, :, :k0] = x0[:, 1:].transpose(1, 0, 2)
+        if m:
+            knots = (sp.knots[start:] - sp.knots[start]) * k + d0
+            tt[:, k0:] = knots
+            C[:, :, k0:] = np.stack([sp.x[start:-1], sp.V[start:-1] * inv_k, sp.A[start:-1] * (inv_k * inv_k),
+                                     sp.c3[start:] * (6.0 * inv_k ** 3)]).transpose(0, 2, 1)
+        first_piece = [0] + (sp.first_piece[1:] - start + k0).tolist() if spline else [0]
+        fp = np.array(first_piece)
+        before, after = (0.0 if braking else hold[0] / speed), hold[1] / speed
+        end = P  # first piece after the last waypoint
+        if before > 0.0 or after > 0.0:
+            tt, C, fp = _with_holds(tt, C, q[0], q[-1], before, after, fp)
+            end = P + (before > 0.0)
+        motion = JerkPieces(tt, C[0], C[1], C[2], C[3], (q[-1].copy(), rest, rest.copy()))
+        wt = np.append(tt[0, fp], tt[0, end])
+        cum = motion.cumulative_travel()
+        tv = (cum[:, np.append(fp[1:], end)] - cum[:, fp]).T  # (N-1, 7)
+        # Position limits: between two waypoints a joint cannot get farther beyond both than
+        # half of its travel in excess of their distance (exact for at most one turning point).
+        lo, hi = np.minimum(q[1:], q[:-1]), np.maximum(q[1:], q[:-1])
+        slack = 0.5 * (tv - (hi - lo))
+        bad = (hi + slack > self._q_max) | (lo - slack < self._q_min)
+        if bad.any():
+            i = int(np.flatnonzero(bad.any(axis=1))[0])
+            raise TimingError(i, f"trajectory may leave the joint position limits between t = {wt[i]:.3f} s and {wt[i + 1]:.3f} s")
+        traj = JointTrajectory.lazy(motion, self.rate, name)
+        return TimedPath(traj, motion, wt, k, int(braking), tv, q, fp, end)
 
-        inp, otg, traj = self._inp, self._otg, self._traj
-        durations = np.empty(n - 1)
-        t_rows, j_rows = [], []
-        ql, vl, al = q.tolist(), vel.tolist(), acc.tolist()
-        dts = np.diff(ts).tolist()
-        for i in range(n - 1):
-            inp.current_position, inp.current_velocity, inp.current_acceleration = ql[i], vl[i], al[i]
-            inp.target_position, inp.target_velocity, inp.target_acceleration = ql[i + 1], vl[i + 1], al[i + 1]
-            inp.minimum_duration = dts[i]
-            try:
-                otg.calculate(inp, traj)
-            except (ruckig.RuckigError, RuntimeError) as e:
-                raise TimingError(i, f"ruckig: {str(e).strip()}") from None
-            durations[i] = traj.duration
-            # Only phase durations and jerks cross into Python (each attribute read costs ~1 us);
-            # the states at the phase boundaries are integrated back in numpy below.
-            profs = traj.profiles[0]
-            t_rows.append([pr.t for pr in profs])
-            j_rows.append([pr.j for pr in profs])
-        tt = np.zeros((n - 1, N_JOINTS, 8))
-        np.cumsum(np.array(t_rows), axis=2, out=tt[:, :, 1:])
-        pj = np.array(j_rows)
-        pp, pv, pa = _integrate(q[:-1], vel[:-1], acc[:-1], np.diff(tt, axis=2), pj)
-        # A profile with a pre-phase (brake or acceleration phase: a start state outside the
-        # limits) has phases summing to less than the duration; sample those with ruckig.
-        fallback: dict[int, ruckig.Trajectory] = {}
-        for i in np.flatnonzero(np.abs(tt[:, :, -1] - durations[:, None]).max(axis=1) > 1e-9):
-            fallback[int(i)] = self._exact(ql[i], vl[i], al[i], ql[i + 1], vl[i + 1], al[i + 1], dts[i])
-        tv = _travel(np.diff(tt, axis=2), pj, pa, pv, pp)
-        for i in fallback:
-            tv[i] = durations[i] * L.dq  # no faster than the velocity limit
-        traj_out, wt, dev, worst = self._sample(q, durations, tt, pj, pa, pv, pp, fallback, name)
-        bad = np.flatnonzero((traj_out.q < L.q_min).any(axis=1) | (traj_out.q > L.q_max).any(axis=1))
-        if len(bad):
-            i = int(np.searchsorted(wt, traj_out.t[bad[0]]))
-            raise TimingError(max(i - 1, 0), f"trajectory leaves the joint position limits at t = {traj_out.t[bad[0]]:.3f} s")
-        return TimedPath(traj_out, wt, k, dev, worst, n - 1, tv)
+    def _ruckig(self, i: int, start: tuple, target: tuple, duration: float, braking: bool) -> tuple[float, np.ndarray]:
+        """ruckig's time-synchronised profile from state ``start`` to ``target``.
 
-    def _exact(self, p0, v0, a0, p1, v1, a1, T) -> ruckig.Trajectory:
-        inp = self._inp
-        inp.current_position, inp.current_velocity, inp.current_acceleration = p0, v0, a0
-        inp.target_position, inp.target_velocity, inp.target_acceleration = p1, v1, a1
-        inp.minimum_duration = T
-        traj = ruckig.Trajectory(N_JOINTS)
-        self._otg.calculate(inp, traj)
-        return traj
-
-    def _waypoint_states(self, ts: np.ndarray, q: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Velocity and acceleration at each waypoint, from the C2 cubic spline through them.
-
-        The spline is clamped to the start velocity ``v0`` and to rest at the end. Its states
-        are mutually consistent (each interval's cubic meets both ends' position, velocity and
-        acceleration exactly), so ruckig can follow them closely; finite differences over
-        unevenly spaced waypoints are not, and made ruckig stray by millimetres.
+        Returns its duration and (7, 5, K) per joint: phase durations, and the position,
+        velocity, acceleration and jerk each phase starts with. ``braking``: read ruckig's
+        brake pre-phases too (only a start state outside the limits has them).
         """
-        L = self.limits
-        n = len(q)
-        h = np.diff(ts)
-        vel = np.zeros_like(q)
-        vel[0] = v0
-        if n > 2:
-            # Unknown velocities m_1..m_{n-2}: the spline's second derivative is continuous.
-            inv = 1.0 / h
-            A = np.zeros((n - 2, n - 2))
-            idx = np.arange(n - 2)
-            A[idx, idx] = 2.0 * (inv[:-1] + inv[1:])
-            A[idx[1:], idx[:-1]] = inv[1:-1]
-            A[idx[:-1], idx[1:]] = inv[1:-1]
-            dq = np.diff(q, axis=0)
-            rhs = 3.0 * (dq[:-1] * (inv[:-1] ** 2)[:, None] + dq[1:] * (inv[1:] ** 2)[:, None])
-            rhs[0] -= inv[0] * vel[0]
-            vel[1:-1] = np.linalg.solve(A, rhs)
-        # Acceleration at the start of each interval's cubic (equal to the previous one's end).
-        dq = np.diff(q, axis=0)
-        acc = np.zeros_like(q)
-        acc[1:-1] = (6.0 * dq[1:] / (h[1:, None] ** 2) - (4.0 * vel[1:-1] + 2.0 * vel[2:]) / h[1:, None])
-        acc = np.clip(acc, -HEADROOM_A * L.ddq, HEADROOM_A * L.ddq)
-        # A target ruckig accepts: the velocity the jerk-limited ramp to ``acc`` started from,
-        # v - a|a|/(2j), must be within the velocity limit as well as v itself.
-        ramp = acc * np.abs(acc) / (2 * L.dddq)
-        vmax = HEADROOM_V * L.dq
-        vel[1:] = np.clip(vel, np.maximum(-vmax, -vmax + ramp), np.minimum(vmax, vmax + ramp))[1:]
-        return vel, acc
-
-    def _sample(self, q, durations, tt, pj, pa, pv, pp, fallback, name):
-        """Evaluate all intervals' profiles on the 1 kHz grid (plus deviation per interval).
-
-        Vectorised over samples and joints; this is the largest array work of planning (7 x
-        1000 values per second of motion), so it keeps temporaries few.
-        """
-        n_int = len(durations)
-        starts = np.concatenate([[0.0], np.cumsum(durations)])
-        total = float(starts[-1])
-        n_grid = int(np.floor(total / self.dt + 1e-6))
-        t = np.arange(n_grid + 1) * self.dt
-        if total - t[-1] > 1e-6:  # end between two grid points: finish on the last waypoint
-            t = np.append(t, total)
-        t[-1] = total
-        grid = t[:-1]
-        S = len(grid)
-        # Per joint, the (interval, phase) each sample falls in: phase start times are sorted
-        # along the whole trajectory, so one searchsorted over all joints' starts (each joint
-        # shifted by a multiple of a large offset) finds them, and its result indexes every
-        # per-phase coefficient array laid out the same way (joint, interval, phase). A
-        # zero-length phase shares its start with the next one and "right" skips past it.
-        def joint_major(x: np.ndarray) -> np.ndarray:
-            return np.ascontiguousarray(x[:, :, :7].transpose(1, 0, 2)).ravel()
-
-        begin = joint_major(starts[:-1, None, None] + tt)
-        span = total + 1.0
-        offs = np.repeat(np.arange(N_JOINTS) * span, n_int * 7)
-        query = (grid[None, :] + 1e-12 + (np.arange(N_JOINTS) * span)[:, None]).ravel()
-        cell = np.searchsorted(begin + offs, query, side="right") - 1
-        cell = np.maximum(cell, np.repeat(np.arange(N_JOINTS) * n_int * 7, S))  # before the first phase
-        h = np.tile(grid, N_JOINTS) - begin[cell]
-        j = joint_major(pj)[cell]
-        a0 = joint_major(pa)[cell]
-        v0 = joint_major(pv)[cell]
-        hj = h * j
-        Q = np.empty((S + 1, N_JOINTS))
-        DQ = np.empty_like(Q)
-        DDQ = np.empty_like(Q)
-        Q[:-1] = (joint_major(pp)[cell] + h * (v0 + h * (0.5 * a0 + hj / 6.0))).reshape(N_JOINTS, S).T
-        DQ[:-1] = (v0 + h * (a0 + 0.5 * hj)).reshape(N_JOINTS, S).T
-        DDQ[:-1] = (a0 + hj).reshape(N_JOINTS, S).T
-        for i, tr in fallback.items():
-            for s in np.flatnonzero((grid >= starts[i]) & (grid < starts[i + 1])):
-                Q[s], DQ[s], DDQ[s] = tr.at_time(float(grid[s] - starts[i]))[:3]
-        # The end: the last waypoint, at rest.
-        Q[-1], DQ[-1], DDQ[-1] = q[-1], 0.0, 0.0
-        # Deviation from the straight joint segments between waypoints, on every 4th sample
-        # (it changes little within 4 ms).
-        sub = np.arange(0, S, 4)
-        seg = np.clip(np.searchsorted(starts, grid[sub] + 1e-9, side="right") - 1, 0, n_int - 1)
-        f = (grid[sub] - starts[seg]) / np.maximum(durations[seg], 1e-12)
-        err = np.abs(Q[sub] - q[seg] - f[:, None] * (q[seg + 1] - q[seg]))
-        dev = np.zeros((n_int, N_JOINTS))
-        worst = np.zeros(n_int, int)
-        has = np.flatnonzero(np.bincount(seg, minlength=n_int))  # intervals with samples
-        first = np.searchsorted(seg, has)
-        dev[has] = np.maximum.reduceat(err, first, axis=0)
-        # Per interval, the sample where the summed joint deviation is largest (for the TCP check).
-        score = err.sum(axis=1)
-        top = np.maximum.reduceat(score, first)
-        at = np.flatnonzero(score >= np.repeat(top, np.diff(np.append(first, len(score)))))
-        _, pick = np.unique(seg[at], return_index=True)
-        worst[has] = sub[at[pick]]
-        return JointTrajectory(t, Q, DQ, DDQ, name), starts, dev, worst
+        inp, traj = self._inp, self._traj
+        inp.current_position, inp.current_velocity, inp.current_acceleration = (x.tolist() for x in start)
+        inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
+        inp.minimum_duration = float(duration)
+        try:
+            self._otg.calculate(inp, traj)
+        except (ruckig.RuckigError, RuntimeError) as e:
+            raise TimingError(i, f"ruckig: {str(e).strip()}") from None
+        if braking:
+            rows = [(*b.t, *pr.t, *b.p, *pr.p[:7], *b.v, *pr.v[:7], *b.a, *pr.a[:7], *b.j, *pr.j)
+                    for pr in traj.profiles[0] for b in (pr.brake,)]
+        else:
+            rows = [(*pr.t, *pr.p[:7], *pr.v[:7], *pr.a[:7], *pr.j) for pr in traj.profiles[0]]
+        return float(traj.duration), np.array(rows).reshape(N_JOINTS, 5, -1)
 
     def _still(self, q: np.ndarray, name: str) -> TimedPath:
         z = np.zeros((1, N_JOINTS))
-        return TimedPath(JointTrajectory(np.zeros(1), q[None].copy(), z, z.copy(), name), np.zeros(1), 1.0,
-                         np.zeros((0, N_JOINTS)), np.zeros(0, int), 0, np.zeros((0, N_JOINTS)))
+        motion = shared(np.zeros(2), q[None], z, z, z, (q.copy(), z[0], z[0].copy()))
+        return TimedPath(JointTrajectory(np.zeros(1), q[None].copy(), z, z.copy(), name), motion, np.zeros(1), 1.0,
+                         0, np.zeros((0, N_JOINTS)), q[None].copy(), np.zeros(0, int), 1)
 
     # --- stopping -----------------------------------------------------------------------
     def stop(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, name: str = "stop") -> JointTrajectory:
@@ -319,53 +362,65 @@ class TimeParametrizer:
         return JointTrajectory(t, out[:, 0], out[:, 1], out[:, 2], name)
 
 
+def _with_holds(tt: np.ndarray, C: np.ndarray, q0: np.ndarray, q1: np.ndarray, before: float, after: float,
+                fp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pieces with a rest of ``before`` s at ``q0`` first and of ``after`` s at ``q1`` last."""
+    if before > 0.0:
+        still = np.zeros((4, N_JOINTS, 1))
+        still[0, :, 0] = q0
+        tt = np.concatenate([np.zeros((N_JOINTS, 1)), tt + before], axis=1)
+        C = np.concatenate([still, C], axis=2)
+        fp = fp + 1
+    if after > 0.0:
+        still = np.zeros((4, N_JOINTS, 1))
+        still[0, :, 0] = q1
+        tt = np.concatenate([tt, tt[:, -1:] + after], axis=1)
+        C = np.concatenate([C, still], axis=2)
+    return tt, C, fp
+
+
+def _peaks(motion: JerkPieces, first_piece: np.ndarray, end: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N-1, 7) largest |velocity| and |acceleration| of each joint in each waypoint interval.
+
+    Per piece the acceleration is linear (largest at an end) and the velocity quadratic
+    (largest at an end or where the acceleration is zero inside).
+    """
+    h = motion.t[:, 1:end + 1] - motion.t[:, :end]
+    v, a, j = motion.v[:, :end], motion.a[:, :end], motion.j[:, :end]
+    a1 = a + j * h
+    v1 = v + h * (a + 0.5 * j * h)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -a / j
+        v_in = np.where((s > 0.0) & (s < h), v - 0.5 * a * a / j, 0.0)
+    speed = np.maximum(np.maximum(np.abs(v), np.abs(v1)), np.abs(v_in))
+    accel = np.maximum(np.abs(a), np.abs(a1))
+    return np.maximum.reduceat(speed, first_piece, axis=1).T, np.maximum.reduceat(accel, first_piece, axis=1).T
+
+
+def cartesian_peaks(t: np.ndarray, T: np.ndarray) -> tuple[float, float, float]:
+    """Largest TCP speed (m/s), acceleration (m/s^2) and rotation rate (rad/s) of poses ``T`` at
+    times ``t``, by finite differences."""
+    dt = t[1:] - t[:-1]
+    step = T[1:, :3, 3] - T[:-1, :3, 3]
+    vel = step / dt[:, None]
+    _, ang = pose_error(T[:-1], T[1:])
+    v = float(np.sqrt((vel * vel).sum(axis=1).max()))
+    a = 0.0
+    if len(dt) >= 2:
+        acc = (vel[1:] - vel[:-1]) / (0.5 * (dt[1:] + dt[:-1]))[:, None]
+        a = float(np.sqrt((acc * acc).sum(axis=1).max()))
+    return v, a, float((ang / dt).max())
+
+
 def stop_trajectory(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, limits: Limits = Limits()) -> JointTrajectory:
     """The trajectory that brings the arm from state (q, dq, ddq) to rest within ``limits``."""
     return TimeParametrizer(limits).stop(q, dq, ddq)
 
 
-def _integrate(p, v, a, dur, jerk):
-    """States at the start of each constant-jerk phase, from the start state (I, 7) onwards.
-
-    Returns (p, v, a) of shape (I, 7, 8): the last entry is the state at the profile's end.
-    Acceleration, then velocity, then position are running sums over the phases.
-    """
-    shape = dur.shape[:2] + (8,)
-    A, V, P = np.empty(shape), np.empty(shape), np.empty(shape)
-    jh = jerk * dur
-    A[..., 0] = a
-    np.cumsum(jh, axis=2, out=A[..., 1:])
-    A[..., 1:] += a[..., None]
-    a_k = A[..., :7]
-    V[..., 0] = v
-    np.cumsum(dur * (a_k + 0.5 * jh), axis=2, out=V[..., 1:])
-    V[..., 1:] += v[..., None]
-    P[..., 0] = p
-    np.cumsum(dur * (V[..., :7] + dur * (0.5 * a_k + jh / 6.0)), axis=2, out=P[..., 1:])
-    P[..., 1:] += p[..., None]
-    return P, V, A
-
-
-def _travel(dur, jerk, acc, vel, pos) -> np.ndarray:
-    """(I, 7) bound on each joint's total variation per interval, from the profiles' phases.
-
-    Within a constant-jerk phase the velocity is quadratic; where it keeps its sign the travel
-    is exactly |delta p|, otherwise at most the phase's duration times its largest speed.
-    """
-    v0, v1, a0 = vel[..., :7], vel[..., 1:], acc[..., :7]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h_ext = np.where(jerk != 0, -a0 / jerk, -1.0)
-        v_ext = np.where(jerk != 0, v0 - a0 * a0 / (2 * jerk), v0)
-    v_ext = np.where((h_ext > 0) & (h_ext < dur), v_ext, v0)
-    lo = np.minimum(np.minimum(v0, v1), v_ext)
-    hi = np.maximum(np.maximum(v0, v1), v_ext)
-    flip = (lo < 0) & (hi > 0)
-    travel = np.where(flip, dur * np.maximum(-lo, hi), np.abs(pos[..., 1:] - pos[..., :7]))
-    return travel.sum(axis=2)
-
-
 def _strictly_increasing(t: np.ndarray) -> np.ndarray:
     """Path times with repeated stamps nudged apart (1 us), so intervals have a duration."""
+    if (t[1:] > t[:-1]).all():
+        return t
     out = t.copy()
     for i in range(1, len(out)):
         if out[i] <= out[i - 1]:
