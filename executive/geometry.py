@@ -10,6 +10,8 @@ Conventions (see docs/architecture.md):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 Array = np.ndarray
@@ -53,7 +55,7 @@ def inverse(T: Array) -> Array:
 def quat_to_matrix(q: Array) -> Array:
     """Rotation matrix (3, 3) of a unit quaternion ``[w, x, y, z]``, or (N, 3, 3) of (N, 4)."""
     q = np.asarray(q, dtype=float)
-    w, x, y, z = np.moveaxis(q, -1, 0)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.stack(
         [
             1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
@@ -68,6 +70,8 @@ def quat_to_matrix(q: Array) -> Array:
 def matrix_to_quat(R: Array) -> Array:
     """Unit quaternion ``[w, x, y, z]`` (w >= 0) of a rotation matrix (3, 3) or (N, 3, 3)."""
     R = np.asarray(R, dtype=float)
+    if R.ndim == 2:
+        return _matrix_to_quat_one(R)
     m = R.reshape(-1, 3, 3)
     # Shepperd's method, vectorised: for each matrix use the largest of the four squared
     # components as the divisor, which keeps the result well conditioned.
@@ -94,10 +98,30 @@ def matrix_to_quat(R: Array) -> Array:
     return out.reshape(R.shape[:-2] + (4,))
 
 
+def _matrix_to_quat_one(m: Array) -> Array:
+    """:func:`matrix_to_quat` of one matrix, in plain floats (single poses are the hot path)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = m.tolist()
+    d = (1.0 + a00 + a11 + a22, 1.0 + a00 - a11 - a22, 1.0 - a00 + a11 - a22, 1.0 - a00 - a11 + a22)
+    k = max(range(4), key=d.__getitem__)
+    s = 2.0 * math.sqrt(max(d[k], 1e-300))
+    if k == 0:
+        q = (0.25 * s, (a21 - a12) / s, (a02 - a20) / s, (a10 - a01) / s)
+    elif k == 1:
+        q = ((a21 - a12) / s, 0.25 * s, (a01 + a10) / s, (a02 + a20) / s)
+    elif k == 2:
+        q = ((a02 - a20) / s, (a01 + a10) / s, 0.25 * s, (a12 + a21) / s)
+    else:
+        q = ((a10 - a01) / s, (a02 + a20) / s, (a12 + a21) / s, 0.25 * s)
+    out = np.array(q)
+    out /= np.linalg.norm(out)
+    return -out if out[0] < 0 else out
+
+
 def quat_mul(a: Array, b: Array) -> Array:
     """Hamilton product ``a * b`` (broadcasts over leading axes)."""
-    aw, ax, ay, az = np.moveaxis(np.asarray(a, float), -1, 0)
-    bw, bx, by, bz = np.moveaxis(np.asarray(b, float), -1, 0)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,

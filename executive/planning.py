@@ -47,4 +47,5 @@ class MotionPlanner:
     def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> Plan:
         allowed = allowed_contacts(step, roles.source or "", roles.sink or "", roles.object)
         p = self.planner.plan(step, parts, q_start, planning_scene(world), allowed)
-        return Plan(p.items, p.ms.get("total", 0.0), {**p.ms, **p.deviation})
+        # The deviation from the taught path is computed when read; only logs and benchmarks need it.
+        return Plan(p.items, p.ms.get("total", 0.0), dict(p.ms))

@@ -32,6 +32,11 @@ Pose = tuple[float, float, float]  # x (m), y (m), yaw (degrees), world frame
 
 TEACH_SOURCE: Pose = (0.55, -0.28, 0.0)
 TEACH_SINK: Pose = (0.55, 0.28, 0.0)
+# Boxes stand closer: an open lid's handle rises 0.17 m behind the box's centre, which at x = 0.55
+# is within 2 cm of the Panda's reach (docs/teacher.md); at 0.48 it keeps a working margin.
+TEACH_POSES: dict[str, tuple[Pose, Pose]] = {
+    "box_to_box": ((0.48, -0.28, 0.0), (0.48, 0.28, 0.0)),
+}
 TURN_DEG = 45.0
 SHIFT_Y = 0.10
 
@@ -62,9 +67,10 @@ class Configuration:
     source: Pose = (0.0, 0.0, 0.0)  # dx, dy (m), dyaw (deg)
     sink: Pose = (0.0, 0.0, 0.0)
 
-    def poses(self) -> tuple[Pose, Pose]:
-        """Absolute (source, sink) poses: (x, y, yaw_deg) each."""
-        return _offset(TEACH_SOURCE, self.source), _offset(TEACH_SINK, self.sink)
+    def poses(self, task: str | None = None) -> tuple[Pose, Pose]:
+        """Absolute (source, sink) poses of a task kind: (x, y, yaw_deg) each."""
+        source, sink = TEACH_POSES.get(task or "", (TEACH_SOURCE, TEACH_SINK))
+        return _offset(source, self.source), _offset(sink, self.sink)
 
 
 CONFIGURATIONS: dict[int, Configuration] = {
@@ -115,7 +121,7 @@ def scene_for(task: str, config: int | None = None, source_pose: Pose | None = N
     """
     if task not in TASK_KINDS:
         raise SceneError(f"unknown task {task!r}; tasks are {', '.join(TASKS)}")
-    src_pose, snk_pose = configuration(1 if config is None else config).poses()
+    src_pose, snk_pose = configuration(1 if config is None else config).poses(task)
     src_pose = tuple(map(float, source_pose)) if source_pose is not None else src_pose
     snk_pose = tuple(map(float, sink_pose)) if sink_pose is not None else snk_pose
     src_kind, snk_kind = TASK_KINDS[task]
