@@ -80,3 +80,8 @@ def test_cli_run_without_a_skill_says_teach_in_is_needed(tmp_path, capsys):
     code = main(["run", "--task", TASK, "--config", "2", "--library", str(tmp_path / "empty.db")])
     assert code == 1
     assert "no skill for" in capsys.readouterr().err and "teach-in needed"
+
+
+def test_source_and_sink_located_by_camera_succeed_too(provider):
+    r = reproduce(TASK, scene_for(TASK, 2), provider, SKILL, config=2, perception="camera")
+    assert r.success, r.reasons
