@@ -139,11 +139,3 @@ class LibraryProvider:
             out.append(CartesianPath(name, t, T_world_frame @ T))
         return out
 
-
-def __getattr__(name: str) -> object:
-    # UnsegmentedProvider lives in skills.unsegmented; keep the older import path working.
-    if name == "UnsegmentedProvider":
-        from .unsegmented import UnsegmentedProvider
-
-        return UnsegmentedProvider
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
