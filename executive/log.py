@@ -80,6 +80,8 @@ def replay(path: str | Path, show_world: bool = False) -> list[str]:
             e = json.loads(raw)
         except json.JSONDecodeError as err:
             raise ValueError(f"{path}:{n}: not a JSON line: {err.msg}") from None
+        if not isinstance(e, dict) or ("world" not in e and not {"t", "node", "from", "to"} <= set(e)):
+            raise ValueError(f"{path}:{n}: not a transition (needs t, node, from, to)")
         if "world" in e:
             if show_world:
                 w = e["world"]["robot"]

@@ -66,15 +66,20 @@ class TickLoop:
         status = Status.INVALID
         while True:
             if self._cancel or (cancel is not None and cancel()):
-                self._halt()
+                self._halt("cancelled")
                 return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, cancelled=True)
             if timeout_s is not None and clock.now() - t0 >= timeout_s:
-                self._halt()
+                self._halt("timed out")
                 return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, timed_out=True)
             deadline = t0 + (ticks + 1) * self.period
             w0 = time.perf_counter()
-            self.ctx.refresh()
-            self.root.tick_once()
+            try:
+                self.ctx.refresh()
+                self.root.tick_once()
+            except BaseException:
+                # Whatever broke (a bug, Ctrl-C), the robot must not keep moving on its own.
+                self._halt("aborted by an error")
+                raise
             status = self.root.status
             if self.log is not None:
                 self.log.record(self.root, clock.now(), self.ctx.world)
@@ -88,13 +93,15 @@ class TickLoop:
                 return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3)
             clock.sleep_until(deadline)
 
-    def _halt(self, settle_s: float = 2.0) -> None:
+    def _halt(self, note: str, settle_s: float = 2.0) -> None:
         """Halt every running node (each stops the robot) and wait until the arm is at rest."""
         self.root.stop(Status.INVALID)
+        if self.ctx.robot.status().arm is Action.RUNNING:  # e.g. an error struck between steps
+            self.ctx.robot.stop()
         clock = self.ctx.clock
         t_end = clock.now() + settle_s
         while self.ctx.robot.status().arm is Action.RUNNING and clock.now() < t_end:
             clock.sleep_until(clock.now() + self.period)
         self.ctx.refresh()
         if self.log is not None:
-            self.log.record(self.root, clock.now(), self.ctx.world, note="cancelled")
+            self.log.record(self.root, clock.now(), self.ctx.world, note=note)

@@ -114,8 +114,8 @@ RULES: dict[str, Rule] = {
         Rule("move", (_r_obj,), (_r_obj,), ("source", "sink", "object")),
         Rule("placedown", (_sink_located, _sink_open, _i_room, _r_obj), (_i_loaded,), ("sink", "object")),
         Rule("leave", (_i_loaded,), (_i_obj, _r_empty, _tcp_free), ("sink", "object")),
-        Rule("post_sink", (_r_empty,), (_sink_closed,), ("sink",)),
-        Rule("post_source", (_r_empty,), (_source_closed,), ("source",)),
+        Rule("post_sink", (_sink_located, _r_empty), (_sink_closed,), ("sink",)),
+        Rule("post_source", (_source_located, _r_empty), (_source_closed,), ("source",)),
         Rule("safemove", (_r_empty,), (_r_empty, _tcp_free), ()),
     )
 }

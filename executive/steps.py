@@ -72,12 +72,17 @@ class StepNode(py_trees.behaviour.Behaviour):
             return self._fail(str(e.args[0]))
         if unmet is not None:
             return self._fail(f"{unmet.statement} does not hold: {unmet.detail}")
+        unknown = [c for c in (roles.source, roles.sink) if c and c not in world.containers]
+        if unknown:
+            return self._fail(f"no container {unknown[0]!r} in the world (have: {', '.join(world.containers)})")
         skill = self._port("skill")
         frames = Frames(self._frame(roles.source), self._frame(roles.sink))
         try:
             parts = self.ctx.segments.parts(skill, self.step, frames, world.robot.T_world_tcp)
         except NoSegment as e:
             return self._fail(str(e))
+        except Exception as e:  # a broken skill must fail the step, not the loop
+            return self._fail(f"no segment: internal error {type(e).__name__}: {e}")
         try:
             plan = self.ctx.planner.plan_step(self.step, parts, world.robot.q, world, roles)
         except Exception as e:  # nothing may move after any planning failure, expected or not
@@ -87,37 +92,45 @@ class StepNode(py_trees.behaviour.Behaviour):
         self._plan_ms = plan.plan_ms
         self._items = plan.items
         self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms"
-        self._send()
+        if self._items:
+            self._send()
 
     def _frame(self, cid: str | None) -> np.ndarray:
         c = self.ctx.world.containers.get(cid) if cid else None
         return c.T_world if c is not None else np.eye(4)
 
-    def _send(self) -> None:
+    def _send(self) -> bool:
+        """Send the current item; a robot that refuses it fails the step."""
         item = self._items[self._index]
         robot = self.ctx.robot
-        if isinstance(item, JointTrajectory):
-            robot.execute(item)
-        elif item.kind == "grasp":
-            robot.gripper_grasp(item.width, item.force)
-        else:
-            robot.gripper_move(item.width)
+        try:
+            if isinstance(item, JointTrajectory):
+                robot.execute(item)
+            elif item.kind == "grasp":
+                robot.gripper_grasp(item.width, item.force)
+            else:
+                robot.gripper_move(item.width)
+        except Exception as e:
+            robot.stop()
+            self._fail(f"{_describe(item)} refused by the robot: {e}")
+            return False
+        return True
 
     def update(self) -> Status:
         if self._failure:
             return Status.FAILURE
-        status = self.ctx.robot.status()
-        item = self._items[self._index]
-        state = status.arm if isinstance(item, JointTrajectory) else status.gripper
-        if state is Action.RUNNING:
-            return Status.RUNNING
-        if state is Action.FAILED:
-            self._fail(f"{_describe(item)} failed: {status.message or 'robot reported failure'}")
-            return Status.FAILURE
-        self._index += 1
         if self._index < len(self._items):
-            self._send()
-            return Status.RUNNING
+            status = self.ctx.robot.status()
+            item = self._items[self._index]
+            state = status.arm if isinstance(item, JointTrajectory) else status.gripper
+            if state is Action.FAILED:
+                self._fail(f"{_describe(item)} failed: {status.message or 'robot reported failure'}")
+                return Status.FAILURE
+            if state is not Action.SUCCEEDED:  # running, or not yet taken up by the robot
+                return Status.RUNNING
+            self._index += 1
+            if self._index < len(self._items):
+                return Status.RUNNING if self._send() else Status.FAILURE
         try:
             unmet = first_unmet(RULES[self.step].B, self.ctx.world, self._roles())
         except KeyError as e:

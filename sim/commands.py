@@ -80,6 +80,15 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _check_outputs(args: argparse.Namespace) -> str | None:
+    """Why an output file (--log, --video) cannot be written, before any work is done."""
+    for option in ("log", "video"):
+        path = getattr(args, option, None)
+        if path and not Path(path).parent.exists():
+            return f"--{option} {path}: folder {Path(path).parent} does not exist"
+    return None
+
+
 def _teach_and_learn(task: str, library, seed: int, workdir: Path) -> dict[str, str]:
     """Demonstrate ``task`` once in configuration 1, learn it, store it; skill ids by variant."""
     from sim.teacher import teach
@@ -113,8 +122,16 @@ HEADER = ("cfg  ok   source x      y    yaw    sink x      y    yaw  steps   pla
 
 def run_run(args: argparse.Namespace) -> int:
     from sim.session import reproduce
+    from sim.teacher import TeachError
     from skills.library import LibraryError, NoSkill
 
+    if args.config is not None and (args.source_pose or args.sink_pose):
+        _say("handloop run: give either --config or --source-pose/--sink-pose, not both")
+        return 2
+    problem = _check_outputs(args)
+    if problem:
+        _say(f"handloop run: {problem}")
+        return 1
     try:
         src = parse_pose(args.source_pose, "--source-pose") if args.source_pose else None
         snk = parse_pose(args.sink_pose, "--sink-pose") if args.sink_pose else None
@@ -131,8 +148,12 @@ def run_run(args: argparse.Namespace) -> int:
         if not args.teach:
             _say(f"handloop run: {e} (run with --teach, or: handloop teach --task {args.task} --out D.json && handloop learn D.json)")
             return 1
-        with tempfile.TemporaryDirectory() as tmp:
-            skill = _teach_and_learn(args.task, library, 0, Path(tmp))[variant]
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                skill = _teach_and_learn(args.task, library, 0, Path(tmp))[variant]
+        except TeachError as e:
+            _say(f"handloop run: teach-in of {args.task} failed: {e}")
+            return 1
     report = reproduce(args.task, scene, _provider(library, args.unsegmented), skill, config=args.config,
                        perception=args.perception, log_path=args.log, watch=args.watch, video=args.video)
     if args.json:
@@ -177,8 +198,18 @@ def run_demo(args: argparse.Namespace) -> int:
     if not configs or any(k not in CONFIGS for k in configs):
         _say(f"handloop demo: --config must be 1-8 or 'all', got {args.config!r}")
         return 2
+    from skills.library import LibraryError
+
+    problem = _check_outputs(args)
+    if problem:
+        _say(f"handloop demo: {problem}")
+        return 1
     tasks = TASKS if args.task == "all" else (args.task,)
-    library = _library(args.library)
+    try:
+        library = _library(args.library)
+    except LibraryError as e:
+        _say(f"handloop demo: {e}")
+        return 1
     results = {task: _demo_task(task, configs, library, args) for task in tasks}
     if args.json:
         print(json.dumps([r.as_dict() for rs in results.values() for r in rs], indent=1))

@@ -138,4 +138,6 @@ def parse_pose(text: str, option: str = "--source-pose") -> Pose:
         x, y, yaw = (float(v) for v in text.split(","))
     except ValueError:
         raise SceneError(f"{option}: expected x,y,yaw_deg (metres, degrees), got {text!r}") from None
+    if not all(np.isfinite((x, y, yaw))):
+        raise SceneError(f"{option}: x, y and yaw must be finite numbers, got {text!r}")
     return (x, y, yaw)

@@ -82,8 +82,8 @@ class _Watch:
         now = time.perf_counter()
         if now - self.last >= self.every:
             self.last = now
-            sys.stdout.write("\x1b[H\x1b[J" + self.render())
-            sys.stdout.flush()
+            sys.stderr.write("\x1b[H\x1b[J" + self.render())  # stdout stays clean for --json
+            sys.stderr.flush()
 
 
 def reproduce(
@@ -116,6 +116,8 @@ def reproduce(
 
     ctx = Context(world, sim, clock, observation, planner or MotionPlanner(), segments)
     if not use_truth:
+        for cid in world.containers:  # nothing is known about the containers until Observe locates them
+            world.set_located(cid, False)
         from executive.perception.locate import PerceptionSource
         from sim.render import render
 
@@ -123,7 +125,7 @@ def reproduce(
     ctx.refresh()
     built = load_tree(trees.path(task), default_registry(), ctx,
                       inputs={"source": SOURCE, "sink": SINK, "object": BLOCK, "skill": skill})
-    log = TransitionLog(log_path)
+    log = TransitionLog(log_path)  # callers check that the path is writable
     travel = [0.0, sim.joint_positions()]
 
     def measure_travel(_: int) -> None:
@@ -160,7 +162,8 @@ def reproduce(
     reasons = list(verdict.reasons)
     if result.status != Status.SUCCESS:
         failed = [r for r in ctx.records if r.status in ("FAILURE", "HALTED")]
-        why = failed[-1].reason if failed else ("timed out" if result.timed_out else result.status.name)
+        why = (f"timed out after {timeout_s:.0f} s" if result.timed_out
+               else failed[-1].reason if failed else result.status.name)
         reasons.insert(0, f"tree ended {result.status.name}: {why}")
     obs = observe(sim)
     return RunReport(

@@ -230,3 +230,46 @@ def test_loop_runs_to_success_at_its_rate():
     result = TickLoop(sequence(cell, LOOP), cell.ctx, rate_hz=100).run(timeout_s=60)
     assert result.status == Status.SUCCESS
     assert result.duration_s == pytest.approx(result.ticks * 0.01, abs=0.011)
+
+
+def test_a_robot_that_refuses_a_trajectory_fails_the_step_cleanly():
+    cell = Cell()
+    real = cell.robot.execute
+
+    def refuse(traj):
+        raise RuntimeError("trajectory starts 0.2 rad away from the current joints")
+
+    cell.robot.execute = refuse
+    n = node(cell, "approach")
+    assert tick(cell, n) == [Status.FAILURE]
+    assert "approach: trajectory approach refused by the robot: trajectory starts 0.2 rad away" in n.feedback_message
+    cell.robot.execute = real
+
+
+def test_an_unknown_container_fails_before_anything_is_planned():
+    cell = Cell()
+    advance_to(cell, "move")
+    n = node(cell, "move", sink="crate_x")
+    calls = len(cell.planner.calls)
+    assert tick(cell, n) == [Status.FAILURE]
+    assert "move: no container 'crate_x' in the world (have: crate_a, crate_b)" in n.feedback_message
+    assert len(cell.planner.calls) == calls
+
+
+def test_an_error_inside_a_tick_stops_the_robot_before_it_propagates():
+    cell = Cell()
+    root = sequence(cell, LOOP)
+    loop = TickLoop(root, cell.ctx)
+    ticks = {"n": 0}
+    real = cell.observe
+
+    def breaking():
+        ticks["n"] += 1
+        if ticks["n"] == 20:
+            raise OSError("camera unplugged")
+        return real()
+
+    cell.ctx.observe = breaking
+    with pytest.raises(OSError):
+        loop.run(timeout_s=10)
+    assert cell.robot.stops >= 1 and cell.robot.status().arm.value != "running"
