@@ -128,11 +128,17 @@ class WorldState:
         for cid, a in obs.lid_angles.items():
             if cid in self.containers:
                 self.containers[cid].lid_angle = float(a)
-        for bid, T in obs.blocks.items():
-            if bid in self.blocks:
-                self.blocks[bid].T_world, self.blocks[bid].observed = T, True
+        for b in self.blocks.values():
+            # Unseen this tick: keep the last known pose, but do not treat it as an observation.
+            T = obs.blocks.get(b.id)
+            b.observed = T is not None
+            if T is not None:
+                b.T_world = T
         self._contacts = obs.finger_contacts
         self._derive(obs.finger_contacts)
+        held = self.blocks.get(self.robot.holding or "")
+        if held is not None and not held.observed:
+            held.T_world = self.robot.T_world_tcp.copy()  # an unseen held block is where the grip is
 
     def update_derived(self) -> None:
         """Re-derive contents and holding after container poses were changed (e.g. by perception)."""

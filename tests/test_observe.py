@@ -60,3 +60,17 @@ def test_an_unseen_container_is_reported():
     node = Observe(cell.args("observe", source="crate_a", sink="crate_b"))
     node.tick_once()
     assert node.status == Status.FAILURE and "crate_b not seen" in node.feedback_message
+
+
+def test_an_unseen_block_in_the_gripper_is_placed_at_the_grip():
+    from executive.world import Observation
+    from tests.cell import HOME
+
+    cell = Cell()
+    w = cell.world
+    T_tcp = HOME.copy()
+    # Grasp width matches the block, no block pose seen, no contact sensing: a real cell's view.
+    w.update(Observation(1.0, cell.robot.q, 0.04, T_tcp))
+    assert w.robot.holding == "block_1"
+    assert np.allclose(w.blocks["block_1"].T_world, T_tcp)
+    assert not w.blocks["block_1"].observed
