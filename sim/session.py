@@ -169,8 +169,7 @@ def reproduce(
     return RunReport(
         task=task, config=config, success=verdict.success and result.status == Status.SUCCESS,
         source_pose=_planar_deg(scene.container(SOURCE).T_world), sink_pose=_planar_deg(scene.container(SINK).T_world),
-        steps=[{"name": r.name, "status": r.status, "duration_s": round(r.t_end - r.t_start, 3), "reason": r.reason,
-                "plan_ms": round(r.plan_ms, 2)} for r in ctx.records],
+        steps=[r.as_dict() for r in ctx.records],
         collisions=[{"bodies": [c.a, c.b], "step": c.step, "t": round(c.t_start, 3), "force_n": round(c.force, 1)}
                     for c in verdict.collisions],
         plan_ms=round(sum(r.plan_ms for r in ctx.records), 2),
