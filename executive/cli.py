@@ -14,16 +14,16 @@ from typing import Sequence
 
 # command -> (module, function adding its parser(s), function running it, one-line help)
 COMMANDS: dict[str, tuple[str, str, str, str]] = {
-    "demo": ("sim.commands", "add_demo_arguments", "run_demo", "teach, learn and reproduce a task in the sim (the main job)"),
-    "teach": ("sim.commands", "add_teach_arguments", "run_teach", "record a demonstration with the scripted teacher"),
-    "run": ("sim.commands", "add_run_arguments", "run_run", "reproduce a learned task in the sim"),
-    "learn": ("skills.commands", "add_arguments", "run", "segment demonstrations, fit DMPs, store skills"),
-    "skills": ("skills.commands", "add_arguments", "run", "list, show, export or remove learned skills"),
-    "plot": ("skills.commands", "add_arguments", "run", "plot demonstrations (paper Figure 2)"),
-    "tree": ("executive.commands.tree", "add_arguments", "run", "validate, show and export task trees"),
-    "replay": ("executive.commands.replay", "add_arguments", "run", "print a run's transition log as the tree's history"),
-    "perceive": ("sim.perceive_command", "add_perceive_arguments", "run_perceive", "locate sources and sinks from camera images"),
-    "bench": ("executive.commands.bench", "add_arguments", "run", "measure planning and perception speed"),
+    "demo": ("handloop.sim.commands", "add_demo_arguments", "run_demo", "teach, learn and reproduce a task in the sim (the main job)"),
+    "teach": ("handloop.sim.commands", "add_teach_arguments", "run_teach", "record a demonstration with the scripted teacher"),
+    "run": ("handloop.sim.commands", "add_run_arguments", "run_run", "reproduce a learned task in the sim"),
+    "learn": ("handloop.skills.commands", "add_arguments", "run", "segment demonstrations, fit DMPs, store skills"),
+    "skills": ("handloop.skills.commands", "add_arguments", "run", "list, show, export or remove learned skills"),
+    "plot": ("handloop.skills.commands", "add_arguments", "run", "plot demonstrations (paper Figure 2)"),
+    "tree": ("handloop.executive.commands.tree", "add_arguments", "run", "validate, show and export task trees"),
+    "replay": ("handloop.executive.commands.replay", "add_arguments", "run", "print a run's transition log as the tree's history"),
+    "perceive": ("handloop.sim.perceive_command", "add_perceive_arguments", "run_perceive", "locate sources and sinks from camera images"),
+    "bench": ("handloop.executive.commands.bench", "add_arguments", "run", "measure planning and perception speed"),
 }
 
 

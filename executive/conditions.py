@@ -11,9 +11,9 @@ from typing import Callable
 import py_trees
 from py_trees.common import Status
 
-from executive.context import Context
-from executive.registry import NodeArgs, NodeModel, Port
-from executive.world import Check, WorldState
+from handloop.executive.context import Context
+from handloop.executive.registry import NodeArgs, NodeModel, Port
+from handloop.executive.world import Check, WorldState
 
 
 class WorldCondition(py_trees.behaviour.Behaviour):

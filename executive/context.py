@@ -11,10 +11,10 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from executive.robot import Clock, JointTrajectory, Robot
-from executive.rules import Roles
-from executive.segment import GripperAction, Part, SegmentProvider
-from executive.world import Observation, WorldState
+from handloop.executive.robot import Clock, JointTrajectory, Robot
+from handloop.executive.rules import Roles
+from handloop.executive.segment import GripperAction, Part, SegmentProvider
+from handloop.executive.world import Observation, WorldState
 
 
 @dataclass

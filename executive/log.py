@@ -19,7 +19,7 @@ from typing import IO
 import py_trees
 from py_trees.common import Status
 
-from executive.world import WorldState
+from handloop.executive.world import WorldState
 
 
 class TransitionLog:

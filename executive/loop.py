@@ -16,9 +16,9 @@ from typing import Callable
 import py_trees
 from py_trees.common import Status
 
-from executive.context import Context
-from executive.log import TransitionLog
-from executive.robot import Action
+from handloop.executive.context import Context
+from handloop.executive.log import TransitionLog
+from handloop.executive.robot import Action
 
 
 @dataclass

@@ -15,9 +15,9 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from executive import geometry as g
-from executive.context import Context
-from executive.registry import NodeArgs, NodeModel, Port
+from handloop.executive import geometry as g
+from handloop.executive.context import Context
+from handloop.executive.registry import NodeArgs, NodeModel, Port
 
 
 class ContainerEstimate(Protocol):

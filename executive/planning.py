@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from executive import geometry as g
-from executive.context import Plan
-from executive.motion.allowed import allowed_contacts
-from executive.motion.collision import HeldObject, PlanningScene
-from executive.motion.planner import Planner
-from executive.rules import Roles
-from executive.segment import Part
-from executive.world import WorldState
+from handloop.executive import geometry as g
+from handloop.executive.context import Plan
+from handloop.executive.motion.allowed import allowed_contacts
+from handloop.executive.motion.collision import HeldObject, PlanningScene
+from handloop.executive.motion.planner import Planner
+from handloop.executive.rules import Roles
+from handloop.executive.segment import Part
+from handloop.executive.world import WorldState
 
 CLEARANCE = 0.003
 """m: how close the planned robot may come to anything it is not allowed to touch. Below the

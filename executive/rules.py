@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from executive.world import Check, WorldState
+from handloop.executive.world import Check, WorldState
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-from executive import geometry as g
+from handloop.executive import geometry as g
 
 ContainerKind = Literal["crate", "shelf", "box"]
 KINDS: tuple[str, ...] = ("crate", "shelf", "box")

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from executive.robot import Action, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
 
 GRIPPER_MAX = 0.08
 

@@ -21,11 +21,11 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from executive.context import Context, StepRecord
-from executive.registry import NodeArgs, NodeModel, Port
-from executive.robot import Action, JointTrajectory
-from executive.rules import RULES, Roles, first_unmet
-from executive.segment import Frames, GripperAction, NoSegment
+from handloop.executive.context import Context, StepRecord
+from handloop.executive.registry import NodeArgs, NodeModel, Port
+from handloop.executive.robot import Action, JointTrajectory
+from handloop.executive.rules import RULES, Roles, first_unmet
+from handloop.executive.segment import Frames, GripperAction, NoSegment
 
 
 class StepNode(py_trees.behaviour.Behaviour):

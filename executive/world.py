@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from executive import geometry as g
-from executive.scene import ContainerSpec, Scene
+from handloop.executive import geometry as g
+from handloop.executive.scene import ContainerSpec, Scene
 
 LID_OPEN = np.radians(70.0)  # a lid opened at least this far lets a gripper in
 LID_CLOSED = np.radians(4.0)  # a lid within this of its seat counts as closed

@@ -23,10 +23,10 @@ import cv2
 import mujoco
 import numpy as np
 
-from executive import geometry as g
-from executive.perception import layout
-from executive.scene import BlockSpec, BoxPart, CameraSpec, ContainerSpec, MarkerSpec, Scene, SceneError
-from sim import panda
+from handloop.executive import geometry as g
+from handloop.executive.perception import layout
+from handloop.executive.scene import BlockSpec, BoxPart, CameraSpec, ContainerSpec, MarkerSpec, Scene, SceneError
+from handloop.sim import panda
 
 CAMERA = "scene_camera"
 TABLE = "table"

@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from executive.scene import SceneError
-from sim.configurations import BLOCK, TASK_KINDS, TASKS, parse_pose, scene_for
+from handloop.executive.scene import SceneError
+from handloop.sim.configurations import BLOCK, TASK_KINDS, TASKS, parse_pose, scene_for
 
 CONFIGS = tuple(range(1, 9))
 
@@ -52,26 +52,26 @@ def add_demo_arguments(sub: argparse._SubParsersAction) -> None:
 
 
 def add_teach_arguments(sub: argparse._SubParsersAction) -> None:
-    from sim.teach_command import add_teach_arguments as add
+    from handloop.sim.teach_command import add_teach_arguments as add
 
     add(sub)
 
 
 def run_teach(args: argparse.Namespace) -> int:
-    from sim.teach_command import run_teach as run
+    from handloop.sim.teach_command import run_teach as run
 
     return run(args)
 
 
 def _library(path: str | None):
-    from skills.library import SkillLibrary
+    from handloop.skills.library import SkillLibrary
 
     return SkillLibrary(path)
 
 
 def _provider(library, unsegmented: bool):
-    from skills.reproduce import LibraryProvider
-    from skills.unsegmented import UnsegmentedProvider
+    from handloop.skills.reproduce import LibraryProvider
+    from handloop.skills.unsegmented import UnsegmentedProvider
 
     return UnsegmentedProvider(library) if unsegmented else LibraryProvider(library)
 
@@ -91,8 +91,8 @@ def _check_outputs(args: argparse.Namespace) -> str | None:
 
 def _teach_and_learn(task: str, library, seed: int, workdir: Path) -> dict[str, str]:
     """Demonstrate ``task`` once in configuration 1, learn it, store it; skill ids by variant."""
-    from sim.teacher import teach
-    from skills.learn import learn_file
+    from handloop.sim.teacher import teach
+    from handloop.skills.learn import learn_file
 
     demo_path = workdir / f"{task}.demo.json"
     t0 = time.perf_counter()
@@ -121,9 +121,9 @@ HEADER = ("cfg  ok   source x      y    yaw    sink x      y    yaw  steps   pla
 
 
 def run_run(args: argparse.Namespace) -> int:
-    from sim.session import reproduce
-    from sim.teacher import TeachError
-    from skills.library import LibraryError, NoSkill
+    from handloop.sim.session import reproduce
+    from handloop.sim.teacher import TeachError
+    from handloop.skills.library import LibraryError, NoSkill
 
     if args.config is not None and (args.source_pose or args.sink_pose):
         _say("handloop run: give either --config or --source-pose/--sink-pose, not both")
@@ -170,8 +170,8 @@ def run_run(args: argparse.Namespace) -> int:
 
 def _demo_task(task: str, configs: tuple[int, ...], library, args: argparse.Namespace) -> list:
     """Teach ``task`` once, then reproduce it in each configuration; the run reports."""
-    from sim.session import reproduce
-    from sim.teacher import TeachError
+    from handloop.sim.session import reproduce
+    from handloop.sim.teacher import TeachError
 
     with tempfile.TemporaryDirectory() as tmp:
         try:
@@ -198,7 +198,7 @@ def run_demo(args: argparse.Namespace) -> int:
     if not configs or any(k not in CONFIGS for k in configs):
         _say(f"handloop demo: --config must be 1-8 or 'all', got {args.config!r}")
         return 2
-    from skills.library import LibraryError
+    from handloop.skills.library import LibraryError
 
     problem = _check_outputs(args)
     if problem:

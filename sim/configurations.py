@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from executive.perception.layout import default_markers
-from executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
+from handloop.executive.perception.layout import default_markers
+from handloop.executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
 
 TASKS: tuple[str, ...] = ("crate_to_crate", "shelf_to_crate", "box_to_box")
 SOURCE = "source"

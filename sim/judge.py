@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from executive.scene import Scene
-from sim import panda
-from sim.configurations import BLOCK, SINK, SOURCE
-from sim.observe import observe
-from sim.robot import ContactEvent
+from handloop.executive.scene import Scene
+from handloop.sim import panda
+from handloop.sim.configurations import BLOCK, SINK, SOURCE
+from handloop.sim.observe import observe
+from handloop.sim.robot import ContactEvent
 
 REST_SPEED = 0.005  # m/s
 REST_SPIN = 0.05  # rad/s

@@ -13,8 +13,8 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from executive import world
-from sim.builder import ENV, ModelIndex
+from handloop.executive import world
+from handloop.sim.builder import ENV, ModelIndex
 
 
 class Contact(NamedTuple):

@@ -31,7 +31,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from executive.motion import kinematics
+from handloop.executive.motion import kinematics
 
 ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
 FINGER_JOINTS: tuple[str, str] = ("panda_finger_joint1", "panda_finger_joint2")

@@ -12,8 +12,8 @@ from typing import Callable
 
 import numpy as np
 
-from executive.perception import commands
-from executive.scene import Scene
+from handloop.executive.perception import commands
+from handloop.executive.scene import Scene
 
 add_perceive_arguments = commands.add_perceive_arguments
 add_bench_arguments = commands.add_bench_arguments
@@ -21,9 +21,9 @@ add_bench_arguments = commands.add_bench_arguments
 
 def scene_frames(task: str, config: int | None) -> tuple[Scene, Callable[[], np.ndarray]]:
     """The scene of a task's configuration and a function rendering its camera."""
-    from sim.configurations import scene_for
-    from sim.render import render
-    from sim.robot import SimRobot
+    from handloop.sim.configurations import scene_for
+    from handloop.sim.render import render
+    from handloop.sim.robot import SimRobot
 
     scene = scene_for(task, config)
     robot = SimRobot.from_scene(scene)

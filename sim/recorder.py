@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from executive.scene import Scene
-from sim.configurations import BLOCK, SINK, SOURCE
-from sim.robot import SimRobot
-from skills.demonstration import Demonstration, DemonstrationRecorder, EventKind, TaskDescription
+from handloop.executive.scene import Scene
+from handloop.sim.configurations import BLOCK, SINK, SOURCE
+from handloop.sim.robot import SimRobot
+from handloop.skills.demonstration import Demonstration, DemonstrationRecorder, EventKind, TaskDescription
 
 RATE_HZ = 250.0
 

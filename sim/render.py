@@ -15,7 +15,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from sim.builder import CAMERA
+from handloop.sim.builder import CAMERA
 
 _BACKENDS = ("egl", "osmesa")
 _MAX_RENDERERS = 3  # a demo builds one model per configuration; old GL contexts are freed

@@ -29,14 +29,14 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from executive import geometry as g
-from executive.motion.limits import DQ_MAX
-from executive.motion.timing import TimingError, stop_trajectory
-from executive.robot import Action, JointTrajectory, RobotError, RobotStatus
-from executive.scene import Scene
-from sim import panda
-from sim.builder import ModelIndex, build_model
-from sim.observe import Contact, scan_contacts
+from handloop.executive import geometry as g
+from handloop.executive.motion.limits import DQ_MAX
+from handloop.executive.motion.timing import TimingError, stop_trajectory
+from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.scene import Scene
+from handloop.sim import panda
+from handloop.sim.builder import ModelIndex, build_model
+from handloop.sim.observe import Contact, scan_contacts
 
 OMEGA = 2 * np.pi * 10.0  # rad/s: bandwidth of the joint loop (about 10 Hz)
 KP = OMEGA**2

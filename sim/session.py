@@ -17,21 +17,21 @@ from typing import Callable
 import numpy as np
 from py_trees.common import Status
 
-import trees
-from executive import geometry as g
-from executive.context import Context
-from executive.log import TransitionLog
-from executive.loop import TickLoop
-from executive.nodes import default_registry
-from executive.planning import MotionPlanner
-from executive.scene import Scene
-from executive.segment import SegmentProvider
-from executive.trees import load_tree
-from executive.world import WorldState
-from sim.configurations import BLOCK, SINK, SOURCE
-from sim.judge import judge
-from sim.observe import observe
-from sim.robot import SimClock, SimRobot
+from handloop import trees
+from handloop.executive import geometry as g
+from handloop.executive.context import Context
+from handloop.executive.log import TransitionLog
+from handloop.executive.loop import TickLoop
+from handloop.executive.nodes import default_registry
+from handloop.executive.planning import MotionPlanner
+from handloop.executive.scene import Scene
+from handloop.executive.segment import SegmentProvider
+from handloop.executive.trees import load_tree
+from handloop.executive.world import WorldState
+from handloop.sim.configurations import BLOCK, SINK, SOURCE
+from handloop.sim.judge import judge
+from handloop.sim.observe import observe
+from handloop.sim.robot import SimClock, SimRobot
 
 RATE_HZ = 100.0
 VIDEO_FPS = 25.0
@@ -72,7 +72,7 @@ class _Watch:
     """Redraws the live tree with statuses in the terminal, a few times per wall second."""
 
     def __init__(self, built, every_s: float = 0.2) -> None:
-        from executive.trees.render import unicode_tree
+        from handloop.executive.trees.render import unicode_tree
 
         self.render = lambda: unicode_tree(built, show_status=True)
         self.every = every_s
@@ -118,8 +118,8 @@ def reproduce(
     if not use_truth:
         for cid in world.containers:  # nothing is known about the containers until Observe locates them
             world.set_located(cid, False)
-        from executive.perception.locate import PerceptionSource
-        from sim.render import render
+        from handloop.executive.perception.locate import PerceptionSource
+        from handloop.sim.render import render
 
         ctx.services["perception"] = PerceptionSource.for_scene(scene, lambda: render(sim))
     ctx.refresh()
@@ -139,7 +139,7 @@ def reproduce(
         hooks.append(watcher)
     writer = None
     if video:
-        from sim.render import VideoWriter
+        from handloop.sim.render import VideoWriter
 
         writer = VideoWriter(video, fps=VIDEO_FPS)
         every = max(1, int(round(RATE_HZ / VIDEO_FPS)))

@@ -13,8 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-from executive.scene import SceneError
-from sim.configurations import CONFIGURATIONS, TASKS
+from handloop.executive.scene import SceneError
+from handloop.sim.configurations import CONFIGURATIONS, TASKS
 
 DESCRIPTION = (
     "The scripted teacher demonstrates the task once in the MuJoCo sim, teleoperating the robot as a "
@@ -44,8 +44,8 @@ def _say(msg: str) -> None:
 
 def run_teach(args: argparse.Namespace) -> int:
     """Run the scripted teacher; 0 on a recorded, successful demonstration, 1 otherwise."""
-    from sim.teacher import TeachError, teach
-    from skills.demonstration import DemonstrationError
+    from handloop.sim.teacher import TeachError, teach
+    from handloop.skills.demonstration import DemonstrationError
 
     out = Path(args.out)
     if out.is_dir():

@@ -31,18 +31,18 @@ from typing import Callable, Union
 
 import numpy as np
 
-from executive import geometry as g
-from executive.robot import Action
-from executive.scene import BlockSpec, ContainerSpec, Scene
-from sim import panda
-from sim.builder import LID_OPEN_MAX
-from sim.configurations import BLOCK, SINK, SOURCE, TASK_KINDS, scene_for
-from sim.judge import Verdict, judge
-from sim.observe import observe
-from sim.recorder import Recorder
-from sim.robot import SimClock, SimRobot
-from sim.teleop import CONTROL_DT, DifferentialIK, Reach, Teleop, Tremor, human_progress
-from skills.demonstration import Demonstration
+from handloop.executive import geometry as g
+from handloop.executive.robot import Action
+from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
+from handloop.sim import panda
+from handloop.sim.builder import LID_OPEN_MAX
+from handloop.sim.configurations import BLOCK, SINK, SOURCE, TASK_KINDS, scene_for
+from handloop.sim.judge import Verdict, judge
+from handloop.sim.observe import observe
+from handloop.sim.recorder import Recorder
+from handloop.sim.robot import SimClock, SimRobot
+from handloop.sim.teleop import CONTROL_DT, DifferentialIK, Reach, Teleop, Tremor, human_progress
+from handloop.skills.demonstration import Demonstration
 
 # --- what the teacher knows about the hand (measured on the Panda model, TCP frame) -----------
 HAND_BELOW_TCP = 0.0374  # m: the hand body's lowest face, above the TCP along the approach axis

@@ -27,9 +27,9 @@ from typing import Callable, Protocol
 import mujoco
 import numpy as np
 
-from executive import geometry as g
-from executive.motion.limits import Limits
-from sim import panda
+from handloop.executive import geometry as g
+from handloop.executive.motion.limits import Limits
+from handloop.sim import panda
 
 CONTROL_DT = 0.001  # s: the teleoperation stream's period, one physics step
 

@@ -25,8 +25,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from executive.geometry import planar, pose_to_transform, transform_to_pose
-from executive.segment import STEPS
+from handloop.executive.geometry import planar, pose_to_transform, transform_to_pose
+from handloop.executive.segment import STEPS
 
 FORMAT = "handloop.demonstration"
 VERSION = 1

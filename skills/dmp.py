@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from executive.geometry import quat_conj, quat_exp, quat_log, quat_mul
+from handloop.executive.geometry import quat_conj, quat_exp, quat_log, quat_mul
 
 Array = np.ndarray
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from executive.geometry import inverse, pose_to_transform, quat_angle, quat_conj, quat_mul, transform_to_pose
+from handloop.executive.geometry import inverse, pose_to_transform, quat_angle, quat_conj, quat_mul, transform_to_pose
 
 from .demonstration import Demonstration, GripperEvent
 from .dmp import PositionDMP, QuaternionDMP

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from executive.segment import STEPS
+from handloop.executive.segment import STEPS
 
 from .demonstration import Demonstration
 from .segmentation import Segmentation

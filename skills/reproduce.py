@@ -12,8 +12,8 @@ from typing import Iterable
 
 import numpy as np
 
-from executive.geometry import inverse
-from executive.segment import CartesianPath, Frames, GripperAction, NoSegment, Part
+from handloop.executive.geometry import inverse
+from handloop.executive.segment import CartesianPath, Frames, GripperAction, NoSegment, Part
 
 from .demonstration import GripperEvent
 from .library import LibraryError, NoSkill, SkillLibrary

@@ -16,8 +16,8 @@ from typing import Any, Literal, Union
 
 import numpy as np
 
-from executive.geometry import pose_to_transform, transform_to_pose
-from executive.segment import STEP_FRAME, STEPS, Frame
+from handloop.executive.geometry import pose_to_transform, transform_to_pose
+from handloop.executive.segment import STEP_FRAME, STEPS, Frame
 
 from .demonstration import GripperEvent, TaskDescription
 from .dmp import DMPError, PositionDMP, QuaternionDMP

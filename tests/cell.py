@@ -12,14 +12,14 @@ from typing import Callable
 
 import numpy as np
 
-from executive import geometry as g
-from executive.context import Context, Plan
-from executive.registry import NodeArgs
-from executive.robot import JointTrajectory
-from executive.scene import BlockSpec, ContainerSpec, Scene
-from executive.segment import CartesianPath, GripperAction, Part
-from executive.standin import KinematicRobot, ManualClock
-from executive.world import Observation, WorldState
+from handloop.executive import geometry as g
+from handloop.executive.context import Context, Plan
+from handloop.executive.registry import NodeArgs
+from handloop.executive.robot import JointTrajectory
+from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
+from handloop.executive.segment import CartesianPath, GripperAction, Part
+from handloop.executive.standin import KinematicRobot, ManualClock
+from handloop.executive.world import Observation, WorldState
 
 DOWN = g.transform(np.diag([1.0, -1.0, -1.0]))  # TCP z pointing down
 HOME = g.transform(DOWN[:3, :3], [0.3, 0.0, 0.45])

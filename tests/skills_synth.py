@@ -13,11 +13,11 @@ from typing import Callable
 
 import numpy as np
 
-from executive.geometry import (
+from handloop.executive.geometry import (
     continuous_quats, matrix_to_quat, planar, quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix,
     rot_z,
 )
-from skills.demonstration import Demonstration, GripperEvent, SegmentMark, TaskDescription
+from handloop.skills.demonstration import Demonstration, GripperEvent, SegmentMark, TaskDescription
 
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # gripper z pointing down
 HOME = np.array([0.35, 0.0, 0.45])

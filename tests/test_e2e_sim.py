@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from executive.scene import ContainerSpec
-from sim.configurations import SINK, SOURCE, scene_for
-from sim.session import reproduce
-from sim.teacher import teach
-from skills.learn import learn_file
-from skills.reproduce import LibraryProvider
+from handloop.executive.scene import ContainerSpec
+from handloop.sim.configurations import SINK, SOURCE, scene_for
+from handloop.sim.session import reproduce
+from handloop.sim.teacher import teach
+from handloop.skills.learn import learn_file
+from handloop.skills.reproduce import LibraryProvider
 
 pytestmark = pytest.mark.slow
 TASK = "crate_to_crate"
@@ -61,7 +61,7 @@ def test_a_wall_in_the_path_is_caught_before_the_robot_moves_into_it(provider):
 
 
 def test_cli_demo_prints_one_json_result_per_configuration(tmp_path, capsys):
-    from executive.cli import main
+    from handloop.executive.cli import main
 
     code = main(["demo", "--config", "4", "--json", "--library", str(tmp_path / "skills.db")])
     out = json.loads(capsys.readouterr().out)
@@ -75,7 +75,7 @@ def test_cli_demo_prints_one_json_result_per_configuration(tmp_path, capsys):
 
 
 def test_cli_run_without_a_skill_says_teach_in_is_needed(tmp_path, capsys):
-    from executive.cli import main
+    from handloop.executive.cli import main
 
     code = main(["run", "--task", TASK, "--config", "2", "--library", str(tmp_path / "empty.db")])
     assert code == 1

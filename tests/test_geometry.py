@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from executive import geometry as g
+from handloop.executive import geometry as g
 
 
 def random_quats(n: int, seed: int = 0) -> np.ndarray:

@@ -4,9 +4,9 @@ import json
 
 import py_trees
 
-from executive.log import TransitionLog, replay
-from executive.loop import TickLoop
-from executive.steps import STEP_CLASSES
+from handloop.executive.log import TransitionLog, replay
+from handloop.executive.loop import TickLoop
+from handloop.executive.steps import STEP_CLASSES
 from tests.cell import Cell
 
 ROLES = {"source": "crate_a", "sink": "crate_b", "object": "block_1", "skill": "s1"}

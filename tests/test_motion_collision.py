@@ -6,14 +6,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from executive import geometry as g
-from executive.motion import bounds
-from executive.motion.allowed import NONE, AllowedContacts, allowed_contacts
-from executive.motion.collision import CollisionChecker, HeldObject, Motion, PlanningScene, urdf_collision_geoms
-from executive.motion.ik import PathIK, waypoints
-from executive.motion.kinematics import HOME, Panda
-from executive.motion.timing import TimeParametrizer
-from executive.scene import BlockSpec, BoxPart, ContainerSpec, Scene
+from handloop.executive import geometry as g
+from handloop.executive.motion import bounds
+from handloop.executive.motion.allowed import NONE, AllowedContacts, allowed_contacts
+from handloop.executive.motion.collision import CollisionChecker, HeldObject, Motion, PlanningScene, urdf_collision_geoms
+from handloop.executive.motion.ik import PathIK, waypoints
+from handloop.executive.motion.kinematics import HOME, Panda
+from handloop.executive.motion.timing import TimeParametrizer
+from handloop.executive.scene import BlockSpec, BoxPart, ContainerSpec, Scene
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.motion.collision import PlanningScene
-from executive.motion.ik import IKError, IKOptions, PathIK, resample, waypoints
-from executive.motion.kinematics import HOME, Panda, pose_error
-from executive.motion.planner import Planner, PlanningError
-from executive.motion.allowed import NONE
-from executive.scene import Scene
-from executive.segment import CartesianPath
+from handloop.executive import geometry as g
+from handloop.executive.motion.collision import PlanningScene
+from handloop.executive.motion.ik import IKError, IKOptions, PathIK, resample, waypoints
+from handloop.executive.motion.kinematics import HOME, Panda, pose_error
+from handloop.executive.motion.planner import Planner, PlanningError
+from handloop.executive.motion.allowed import NONE
+from handloop.executive.scene import Scene
+from handloop.executive.segment import CartesianPath
 
 POS_TOL, ORI_TOL = 1e-3, np.radians(0.5)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from executive.motion.collision import urdf_collision_geoms
-from executive.motion.kinematics import FINGER_LINKS, HOME, TCP_FRAME, Panda, panda_urdf_path, pose_error
+from handloop.executive.motion.collision import urdf_collision_geoms
+from handloop.executive.motion.kinematics import FINGER_LINKS, HOME, TCP_FRAME, Panda, panda_urdf_path, pose_error
 
 
 @pytest.fixture(scope="module")

@@ -8,15 +8,15 @@ import json
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.motion import bench
-from executive.motion.allowed import allowed_contacts
-from executive.motion.collision import PlanningScene
-from executive.motion.kinematics import HOME
-from executive.motion.planner import Planner, PlanningError
-from executive.robot import JointTrajectory
-from executive.scene import BoxPart
-from executive.segment import GripperAction
+from handloop.executive import geometry as g
+from handloop.executive.motion import bench
+from handloop.executive.motion.allowed import allowed_contacts
+from handloop.executive.motion.collision import PlanningScene
+from handloop.executive.motion.kinematics import HOME
+from handloop.executive.motion.planner import Planner, PlanningError
+from handloop.executive.robot import JointTrajectory
+from handloop.executive.scene import BoxPart
+from handloop.executive.segment import GripperAction
 
 
 @pytest.fixture(scope="module")

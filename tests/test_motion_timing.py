@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import ruckig
 
-from executive import geometry as g
-from executive.motion.ik import PathIK, waypoints
-from executive.motion.kinematics import HOME, Panda
-from executive.motion.limits import DDDQ_MAX, DDQ_MAX, DQ_MAX, Limits
-from executive.motion.timing import TimeParametrizer, stop_trajectory
-from executive.robot import JointTrajectory
+from handloop.executive import geometry as g
+from handloop.executive.motion.ik import PathIK, waypoints
+from handloop.executive.motion.kinematics import HOME, Panda
+from handloop.executive.motion.limits import DDDQ_MAX, DDQ_MAX, DQ_MAX, Limits
+from handloop.executive.motion.timing import TimeParametrizer, stop_trajectory
+from handloop.executive.robot import JointTrajectory
 
 DT = 1e-3
 
@@ -168,7 +168,7 @@ def test_pieces_travel_and_range_match_dense_samples(panda):
 
 
 def test_a_path_beyond_a_position_limit_is_a_timing_error():
-    from executive.motion.timing import TimingError
+    from handloop.executive.motion.timing import TimingError
 
     lim = Limits()
     q = np.tile(HOME, (5, 1))
@@ -237,7 +237,7 @@ def test_a_start_faster_than_the_limits_is_braked_first(panda):
 
 
 def test_a_state_ruckig_refuses_is_a_timing_error():
-    from executive.motion.timing import TimingError
+    from handloop.executive.motion.timing import TimingError
 
     with pytest.raises(TimingError):
         stop_trajectory(HOME, np.full(7, np.nan), np.zeros(7))

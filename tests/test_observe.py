@@ -5,8 +5,8 @@ from dataclasses import dataclass
 import numpy as np
 from py_trees.common import Status
 
-from executive.observe import Observe
-from executive.steps import STEP_CLASSES
+from handloop.executive.observe import Observe
+from handloop.executive.steps import STEP_CLASSES
 from tests.cell import Cell
 
 
@@ -63,7 +63,7 @@ def test_an_unseen_container_is_reported():
 
 
 def test_an_unseen_block_in_the_gripper_is_placed_at_the_grip():
-    from executive.world import Observation
+    from handloop.executive.world import Observation
     from tests.cell import HOME
 
     cell = Cell()

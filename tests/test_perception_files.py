@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.perception.camera import CameraError, CameraModel
-from executive.perception.layout import CELLS, QUIET_CELLS, WALL_CLEARANCE, default_markers, printed_size
-from executive.perception.registry import MarkerEntry, MarkerRegistry, RegistryError
-from executive.scene import BlockSpec, CameraSpec, ContainerSpec, Scene
+from handloop.executive import geometry as g
+from handloop.executive.perception.camera import CameraError, CameraModel
+from handloop.executive.perception.layout import CELLS, QUIET_CELLS, WALL_CLEARANCE, default_markers, printed_size
+from handloop.executive.perception.registry import MarkerEntry, MarkerRegistry, RegistryError
+from handloop.executive.scene import BlockSpec, CameraSpec, ContainerSpec, Scene
 
 
 def _scene(tab: float = 0.12) -> Scene:

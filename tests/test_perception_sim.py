@@ -9,15 +9,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from executive.perception import commands
-from executive.perception.camera import CameraModel
-from executive.perception.locate import PerceptionSource, locate, not_located
-from executive.perception.registry import MarkerRegistry
-from executive.scene import Scene
-from sim import configurations as cfg
-from sim.builder import build_spec, marker_geom
-from sim.render import render
-from sim.robot import SimRobot
+from handloop.executive.perception import commands
+from handloop.executive.perception.camera import CameraModel
+from handloop.executive.perception.locate import PerceptionSource, locate, not_located
+from handloop.executive.perception.registry import MarkerRegistry
+from handloop.executive.scene import Scene
+from handloop.sim import configurations as cfg
+from handloop.sim.builder import build_spec, marker_geom
+from handloop.sim.render import render
+from handloop.sim.robot import SimRobot
 
 
 def scene_frames(task: str, config: int):

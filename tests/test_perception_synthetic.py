@@ -4,18 +4,18 @@ noisy): corner accuracy, planar pose accuracy, and the trust checks against plan
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.perception import estimate as E
-from executive.perception.camera import CameraModel
-from executive.perception.checks import FrameVerdict
-from executive.perception.detect import MarkerDetector
-from executive.perception.layout import default_markers
-from executive.perception.limits import TrustLimits
-from executive.perception.locate import PerceptionError, PerceptionSource, locate, not_located
-from executive.perception.registry import MarkerEntry, MarkerRegistry
-from executive.perception.synthetic import Faults, planted_pose, synthetic_image
-from executive.perception.trust import fuse
-from executive.scene import BlockSpec, CameraSpec, ContainerSpec, MarkerSpec, Scene
+from handloop.executive import geometry as g
+from handloop.executive.perception import estimate as E
+from handloop.executive.perception.camera import CameraModel
+from handloop.executive.perception.checks import FrameVerdict
+from handloop.executive.perception.detect import MarkerDetector
+from handloop.executive.perception.layout import default_markers
+from handloop.executive.perception.limits import TrustLimits
+from handloop.executive.perception.locate import PerceptionError, PerceptionSource, locate, not_located
+from handloop.executive.perception.registry import MarkerEntry, MarkerRegistry
+from handloop.executive.perception.synthetic import Faults, planted_pose, synthetic_image
+from handloop.executive.perception.trust import fuse
+from handloop.executive.scene import BlockSpec, CameraSpec, ContainerSpec, MarkerSpec, Scene
 
 CAMERA = CameraSpec(pos=(0.55, 0.0, 1.0), target=(0.55, 0.0, 0.0))
 

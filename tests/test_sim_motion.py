@@ -8,16 +8,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.motion.kinematics import Panda
-from executive.robot import Action, JointTrajectory, RobotError
-from sim import configurations as cfg
-from sim import panda
-from sim.judge import judge
-from sim.observe import observe
-from executive.motion.limits import Limits
-from sim.observe import Contact
-from sim.robot import ContactLog, SimClock, SimRobot
+from handloop.executive import geometry as g
+from handloop.executive.motion.kinematics import Panda
+from handloop.executive.robot import Action, JointTrajectory, RobotError
+from handloop.sim import configurations as cfg
+from handloop.sim import panda
+from handloop.sim.judge import judge
+from handloop.sim.observe import observe
+from handloop.executive.motion.limits import Limits
+from handloop.sim.observe import Contact
+from handloop.sim.robot import ContactLog, SimClock, SimRobot
 
 
 def ik(sim: SimRobot, T_target: np.ndarray, q0: np.ndarray, iters: int = 300) -> np.ndarray:

@@ -6,11 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.scene import Scene, SceneError
-from sim import configurations as cfg
-from sim.builder import CAMERA, build_model, build_spec, hinge_joint, marker_geom
-from sim.robot import SimRobot
+from handloop.executive import geometry as g
+from handloop.executive.scene import Scene, SceneError
+from handloop.sim import configurations as cfg
+from handloop.sim.builder import CAMERA, build_model, build_spec, hinge_joint, marker_geom
+from handloop.sim.robot import SimRobot
 
 
 @pytest.mark.parametrize("task", cfg.TASKS)
@@ -106,7 +106,7 @@ def test_lid_hinge_is_a_limited_joint_about_the_hinge_axis():
 def test_rendered_markers_are_detected_where_the_scene_says():
     scene = cfg.scene_for("crate_to_crate", 2)
     sim = SimRobot.from_scene(scene, settle=0.0)
-    from sim.render import render
+    from handloop.sim.render import render
 
     img = render(sim, CAMERA)
     assert img.shape == (scene.camera.height, scene.camera.width, 3) and img.dtype == np.uint8
@@ -139,7 +139,7 @@ def test_spec_is_editable_before_compiling():
 
 
 def test_video_writer_writes_rendered_frames(tmp_path):
-    from sim.render import VideoWriter
+    from handloop.sim.render import VideoWriter
 
     sim = SimRobot.from_scene(cfg.scene_for("shelf_to_crate"), settle=0.0)
     path = tmp_path / "run.mp4"

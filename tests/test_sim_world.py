@@ -4,12 +4,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from executive.scene import BlockSpec
-from sim import configurations as cfg
-from sim.builder import LID_OPEN_MAX, lid_body
-from sim.judge import Collision, allowed, collisions, judge, _Parts
-from sim.observe import observe
-from sim.robot import ContactEvent, SimClock, SimRobot
+from handloop.executive.scene import BlockSpec
+from handloop.sim import configurations as cfg
+from handloop.sim.builder import LID_OPEN_MAX, lid_body
+from handloop.sim.judge import Collision, allowed, collisions, judge, _Parts
+from handloop.sim.observe import observe
+from handloop.sim.robot import ContactEvent, SimClock, SimRobot
 
 
 def test_block_rests_stable_in_a_crate():

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from skills_synth import make_demo
 
-from skills import commands
+from handloop.skills import commands
 
 
 def _cli(*argv: str) -> tuple[int, str, str]:

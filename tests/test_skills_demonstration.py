@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from skills_synth import make_demo
 
-from executive.geometry import planar
-from skills.demonstration import Demonstration, DemonstrationError, DemonstrationRecorder, TaskDescription
+from handloop.executive.geometry import planar
+from handloop.skills.demonstration import Demonstration, DemonstrationError, DemonstrationRecorder, TaskDescription
 
 
 @pytest.fixture(scope="module")

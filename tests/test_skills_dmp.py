@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from executive.geometry import quat_angle, quat_exp, quat_mul
-from skills.dmp import DMPError, PositionDMP, QuaternionDMP
+from handloop.executive.geometry import quat_angle, quat_exp, quat_mul
+from handloop.skills.dmp import DMPError, PositionDMP, QuaternionDMP
 
 
 def _path(t: np.ndarray) -> np.ndarray:

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from skills_synth import make_demo, rotated
 
-from executive.geometry import inverse, planar, quat_angle, transform_to_pose
-from executive.segment import STEP_FRAME
-from skills.demonstration import GripperEvent
-from skills.learn import learn
-from skills.rules import TASK_STEP, Motion
+from handloop.executive.geometry import inverse, planar, quat_angle, transform_to_pose
+from handloop.executive.segment import STEP_FRAME
+from handloop.skills.demonstration import GripperEvent
+from handloop.skills.learn import learn
+from handloop.skills.rules import TASK_STEP, Motion
 
 
 @pytest.fixture(scope="module")

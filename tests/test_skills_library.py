@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from skills_synth import make_demo
 
-import skills
-from skills.learn import learn
-from skills.library import SCHEMA_VERSION, LibraryError, NoSkill, SkillLibrary, default_library_path
-from skills.rules import Motion
+from handloop import skills
+from handloop.skills.learn import learn
+from handloop.skills.library import SCHEMA_VERSION, LibraryError, NoSkill, SkillLibrary, default_library_path
+from handloop.skills.rules import Motion
 
 ROOT = Path(skills.__file__).resolve().parent.parent
 
@@ -128,8 +128,8 @@ _WRITER = textwrap.dedent("""
     sys.path[:0] = [{root!r}, {tests!r}]
     from pathlib import Path
     from skills_synth import make_demo
-    from skills.learn import learn
-    from skills.library import SkillLibrary
+    from handloop.skills.learn import learn
+    from handloop.skills.library import SkillLibrary
 
     res = learn(make_demo("box_to_box", seed=7))
     lib = SkillLibrary({db!r})

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from skills_synth import make_demo, rotated
 
-from executive.geometry import inverse, planar, quat_angle, transform_to_pose
-from executive.segment import CartesianPath, Frames, GripperAction, NoSegment, SegmentProvider
-from skills.learn import learn
-from skills.library import SkillLibrary
-from skills.reproduce import LibraryProvider
-from skills.unsegmented import UnsegmentedProvider
+from handloop.executive.geometry import inverse, planar, quat_angle, transform_to_pose
+from handloop.executive.segment import CartesianPath, Frames, GripperAction, NoSegment, SegmentProvider
+from handloop.skills.learn import learn
+from handloop.skills.library import SkillLibrary
+from handloop.skills.reproduce import LibraryProvider
+from handloop.skills.unsegmented import UnsegmentedProvider
 
 
 def _close(A: np.ndarray, B: np.ndarray, mm: float = 1.0, deg: float = 0.5) -> bool:

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from skills_synth import make_demo, rotated
 
-from executive.geometry import planar
-from executive.segment import STEP_FRAME, STEPS
-from skills.demonstration import Demonstration, GripperEvent
-from skills.segmentation import TASK_RULES, SegmentationError, segment
+from handloop.executive.geometry import planar
+from handloop.executive.segment import STEP_FRAME, STEPS
+from handloop.skills.demonstration import Demonstration, GripperEvent
+from handloop.skills.segmentation import TASK_RULES, SegmentationError, segment
 
 SIX = ("approach", "pickup", "move", "placedown", "leave", "safemove")
 

@@ -7,8 +7,8 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from executive.loop import TickLoop
-from executive.steps import STEP_CLASSES
+from handloop.executive.loop import TickLoop
+from handloop.executive.steps import STEP_CLASSES
 from tests.cell import Cell
 
 ROLES = {"source": "crate_a", "sink": "crate_b", "object": "block_1", "skill": "s1"}

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.configurations import BLOCK, SINK, SOURCE
-from sim.observe import observe
-from sim.teacher import demonstrate
-from skills.segmentation import TASK_RULES, segment
+from handloop.sim.configurations import BLOCK, SINK, SOURCE
+from handloop.sim.observe import observe
+from handloop.sim.teacher import demonstrate
+from handloop.skills.segmentation import TASK_RULES, segment
 
 pytestmark = pytest.mark.slow
 

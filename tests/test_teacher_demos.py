@@ -7,16 +7,16 @@ import argparse
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from executive.motion.kinematics import Panda
-from sim import panda
-from sim.configurations import BLOCK, SINK, scene_for
-from sim.observe import observe
-from sim.robot import SimRobot
-from sim.teach_command import add_teach_arguments, run_teach
-from sim.teacher import MoveTo, Pause, Person, TeachError, Teacher, check_success, demonstrate, pick_from_above
-from skills.demonstration import Demonstration
-from skills.segmentation import TASK_RULES, segment
+from handloop.executive import geometry as g
+from handloop.executive.motion.kinematics import Panda
+from handloop.sim import panda
+from handloop.sim.configurations import BLOCK, SINK, scene_for
+from handloop.sim.observe import observe
+from handloop.sim.robot import SimRobot
+from handloop.sim.teach_command import add_teach_arguments, run_teach
+from handloop.sim.teacher import MoveTo, Pause, Person, TeachError, Teacher, check_success, demonstrate, pick_from_above
+from handloop.skills.demonstration import Demonstration
+from handloop.skills.segmentation import TASK_RULES, segment
 
 
 @pytest.fixture(scope="module")

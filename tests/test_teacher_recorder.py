@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.configurations import BLOCK, SINK, SOURCE, scene_for
-from sim.recorder import RATE_HZ, Recorder
-from sim.robot import SimRobot
-from skills.demonstration import Demonstration
+from handloop.sim.configurations import BLOCK, SINK, SOURCE, scene_for
+from handloop.sim.recorder import RATE_HZ, Recorder
+from handloop.sim.robot import SimRobot
+from handloop.skills.demonstration import Demonstration
 
 
 @pytest.fixture()

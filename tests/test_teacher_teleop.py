@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from executive import geometry as g
-from sim import panda
-from sim.builder import build_model
-from sim.configurations import scene_for
-from sim.robot import SimClock, SimRobot
-from sim.teleop import CONTROL_DT, DifferentialIK, Reach, Teleop, Tremor, min_jerk
+from handloop.executive import geometry as g
+from handloop.sim import panda
+from handloop.sim.builder import build_model
+from handloop.sim.configurations import scene_for
+from handloop.sim.robot import SimClock, SimRobot
+from handloop.sim.teleop import CONTROL_DT, DifferentialIK, Reach, Teleop, Tremor, min_jerk
 
 DOWN = np.diag([1.0, -1.0, -1.0])
 

@@ -10,9 +10,9 @@ import time
 import pytest
 from py_trees.common import Status
 
-from executive.trees import TreeError, load_tree
-from executive.trees.builtins import clock_of
-from executive.trees.testing import Journal, scripted_registry
+from handloop.executive.trees import TreeError, load_tree
+from handloop.executive.trees.builtins import clock_of
+from handloop.executive.trees.testing import Journal, scripted_registry
 
 REG = scripted_registry()
 R, S, F, INVALID = Status.RUNNING, Status.SUCCESS, Status.FAILURE, Status.INVALID

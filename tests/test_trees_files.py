@@ -13,13 +13,13 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-import trees
-from executive.commands import tree as tree_cmd
-from executive.nodes import default_registry
-from executive.registry import NodeModel, Registry
-from executive.trees import load_tree, models_xml, validate
-from executive.trees.builtins import builtin_models
-from executive.trees.render import unicode_tree
+from handloop import trees
+from handloop.executive.commands import tree as tree_cmd
+from handloop.executive.nodes import default_registry
+from handloop.executive.registry import NodeModel, Registry
+from handloop.executive.trees import load_tree, models_xml, validate
+from handloop.executive.trees.builtins import builtin_models
+from handloop.executive.trees.render import unicode_tree
 
 REPO = Path(__file__).resolve().parents[1]
 FOREIGN = Path(__file__).parent / "data" / "foreign_tree.xml"
@@ -216,10 +216,10 @@ def test_module_entry_point_never_prints_a_traceback(tmp_path):
     bad = tmp_path / "bad.xml"
     bad.write_bytes(b"<root><BehaviorTree ID='x'>\xff\xfe</root>")
     files = [str(trees.path(t)) for t in TASKS]
-    ok = subprocess.run([sys.executable, "-m", "executive.commands.tree", "validate", *files],
+    ok = subprocess.run([sys.executable, "-m", "handloop.executive.commands.tree", "validate", *files],
                         cwd=REPO, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
-    broken = subprocess.run([sys.executable, "-m", "executive.commands.tree", "validate", str(bad), str(FOREIGN)],
+    broken = subprocess.run([sys.executable, "-m", "handloop.executive.commands.tree", "validate", str(bad), str(FOREIGN)],
                             cwd=REPO, capture_output=True, text=True)
     assert broken.returncode == 1
     assert "Traceback" not in broken.stderr

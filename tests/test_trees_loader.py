@@ -6,9 +6,9 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from executive.registry import NodeModel, Port
-from executive.trees import BuiltTree, PortError, TreeError, load_tree
-from executive.trees.testing import Journal, scripted_registry
+from handloop.executive.registry import NodeModel, Port
+from handloop.executive.trees import BuiltTree, PortError, TreeError, load_tree
+from handloop.executive.trees.testing import Journal, scripted_registry
 
 S = Status.SUCCESS
 

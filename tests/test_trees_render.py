@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from py_trees.common import Status
 
-from executive.trees import load_tree, tick_once
-from executive.trees.render import dot, draw, unicode_tree
-from executive.trees.testing import Journal, scripted_registry
+from handloop.executive.trees import load_tree, tick_once
+from handloop.executive.trees.render import dot, draw, unicode_tree
+from handloop.executive.trees.testing import Journal, scripted_registry
 
 XML = ('<root BTCPP_format="4" main_tree_to_execute="Main">'
        '<BehaviorTree ID="Main"><Sequence name="task"><SubTree ID="Sub" name="first" value="{v}"/>'

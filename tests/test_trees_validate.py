@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from executive.trees import Problem, validate
-from executive.trees.testing import scripted_registry
-from executive.trees.xmldoc import MAX_BYTES
+from handloop.executive.trees import Problem, validate
+from handloop.executive.trees.testing import scripted_registry
+from handloop.executive.trees.xmldoc import MAX_BYTES
 
 REG = scripted_registry()
 

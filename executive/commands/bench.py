@@ -7,8 +7,8 @@ import importlib
 
 # benchmark -> (module, function adding its parser under "bench", function running it)
 BENCHES = {
-    "motion": ("executive.motion.bench", "add_arguments", "run"),
-    "perception": ("sim.perceive_command", "add_bench_arguments", "run_bench"),
+    "motion": ("handloop.executive.motion.bench", "add_arguments", "run"),
+    "perception": ("handloop.sim.perceive_command", "add_bench_arguments", "run_bench"),
 }
 
 

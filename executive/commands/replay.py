@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from executive.log import replay
+from handloop.executive.log import replay
 
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:

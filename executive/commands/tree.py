@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from executive.registry import Registry
+from handloop.executive.registry import Registry
 
 
 def add_arguments(subparsers: Any) -> None:
@@ -37,7 +37,7 @@ def add_arguments(subparsers: Any) -> None:
 
 def default_registry() -> Registry:
     """The full registry (built-ins, steps, conditions) of :mod:`executive.nodes`."""
-    from executive.nodes import default_registry as full
+    from handloop.executive.nodes import default_registry as full
 
     return full()
 
@@ -47,7 +47,7 @@ def resolve(name: str) -> Path:
     path = Path(name)
     if path.exists() or path.suffix:
         return path
-    import trees
+    from handloop import trees
 
     try:
         return trees.path(name)
@@ -62,14 +62,14 @@ def run(args: argparse.Namespace, registry: Registry | None = None) -> int:
         return _validate(args.files, registry)
     if args.tree_command == "show":
         return _show(args.file, args.dot, registry)
-    from executive.trees.groot import models_xml
+    from handloop.executive.trees.groot import models_xml
 
     sys.stdout.write(models_xml(registry, include_builtins=args.all))
     return 0
 
 
 def _validate(files: list[str], registry: Registry) -> int:
-    from executive.trees.validate import validate
+    from handloop.executive.trees.validate import validate
 
     failed = False
     for name in files:
@@ -84,9 +84,9 @@ def _validate(files: list[str], registry: Registry) -> int:
 
 
 def _show(name: str, out: str | None, registry: Registry) -> int:
-    from executive.trees.problems import TreeError
-    from executive.trees.render import draw, unicode_tree
-    from executive.trees.xml_loader import load_tree
+    from handloop.executive.trees.problems import TreeError
+    from handloop.executive.trees.render import draw, unicode_tree
+    from handloop.executive.trees.xml_loader import load_tree
 
     try:
         built = load_tree(resolve(name), registry, context=None)

@@ -31,14 +31,14 @@ from typing import Callable
 
 import numpy as np
 
-from executive import geometry as g
-from executive.motion.allowed import allowed_contacts
-from executive.motion.collision import PlanningScene
-from executive.motion.ik import rotation_matrices, rotation_vectors
-from executive.motion.kinematics import HOME, Panda
-from executive.motion.planner import STAGES, Plan, Planner
-from executive.scene import BlockSpec, ContainerSpec, Scene
-from executive.segment import CartesianPath, Frames, GripperAction, Part
+from handloop.executive import geometry as g
+from handloop.executive.motion.allowed import allowed_contacts
+from handloop.executive.motion.collision import PlanningScene
+from handloop.executive.motion.ik import rotation_matrices, rotation_vectors
+from handloop.executive.motion.kinematics import HOME, Panda
+from handloop.executive.motion.planner import STAGES, Plan, Planner
+from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
+from handloop.executive.segment import CartesianPath, Frames, GripperAction, Part
 
 TASK_TARGET_MS = 25.0
 SOURCE, SINK, BLOCK = "source", "sink", "block_1"
@@ -80,7 +80,7 @@ class Leg:
 
 def hand_below_tcp(panda: Panda) -> float:
     """How far the hand's collision mesh reaches below the TCP along the approach axis (m)."""
-    from executive.motion.collision import urdf_collision_geoms
+    from handloop.executive.motion.collision import urdf_collision_geoms
 
     hand = urdf_collision_geoms(panda.urdf)["panda_hand"]
     j, T_j_hand = panda.frame_in_joint("panda_hand")
@@ -184,7 +184,7 @@ def record(panda: Panda, scene: Scene) -> Recording:
 
 def demonstration(panda: Panda, scene: Scene):
     """The recording as a ``skills.demonstration.Demonstration`` (imports ``skills``)."""
-    from skills.demonstration import Demonstration, GripperEvent, SegmentMark, TaskDescription
+    from handloop.skills.demonstration import Demonstration, GripperEvent, SegmentMark, TaskDescription
 
     rec = record(panda, scene)
     p, quat = g.transform_to_pose(rec.T)
@@ -227,8 +227,8 @@ PartsFor = Callable[[str, np.ndarray], list[Part]]
 def dmp_parts(panda: Panda, scene: Scene) -> PartsFor | None:
     """Rollouts of the skill learned from the synthetic demonstration, or None without ``skills``."""
     try:
-        from skills.learn import learn
-        from skills.reproduce import LibraryProvider
+        from handloop.skills.learn import learn
+        from handloop.skills.reproduce import LibraryProvider
     except ImportError:
         return None
     skill = learn(demonstration(panda, scene)).skill

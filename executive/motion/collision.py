@@ -42,12 +42,12 @@ import fcl
 import numpy as np
 import pinocchio as pin
 
-from executive import geometry as g
-from executive.motion import bounds
-from executive.motion.allowed import HELD, AllowedContacts
-from executive.motion.kinematics import FINGER_LINKS, MAX_OPENING, Panda, resolve_package_uri
-from executive.motion.piecewise import JerkPieces
-from executive.scene import BoxPart, Scene
+from handloop.executive import geometry as g
+from handloop.executive.motion import bounds
+from handloop.executive.motion.allowed import HELD, AllowedContacts
+from handloop.executive.motion.kinematics import FINGER_LINKS, MAX_OPENING, Panda, resolve_package_uri
+from handloop.executive.motion.piecewise import JerkPieces
+from handloop.executive.scene import BoxPart, Scene
 
 MAX_CUTS = 16  # most pieces one step of the interval splitting cuts a piece into
 MOUNT: frozenset[tuple[str, str]] = frozenset({("panda_link0", "table")})

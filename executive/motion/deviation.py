@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from executive.motion.kinematics import Panda
-from executive.motion.timing import TimedPath
-from executive.segment import CartesianPath
+from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.timing import TimedPath
+from handloop.executive.segment import CartesianPath
 
 TCP_CHECKS = 8  # intervals per path whose TCP deviation is measured by FK
 FIGURES = ("max_joint_rad", "max_tcp_mm", "bound_mm")

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from executive.motion.kinematics import HOME, Panda, pose_error
-from executive.motion.limits import Limits
+from handloop.executive.motion.kinematics import HOME, Panda, pose_error
+from handloop.executive.motion.limits import Limits
 
 try:  # eigenpy ships with pinocchio; its small SPD solve is ~3x cheaper than numpy's here
     from eigenpy import LLT as _LLT

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from executive.robot import N_JOINTS
+from handloop.executive.robot import N_JOINTS
 
 _JOINT = np.arange(N_JOINTS)[:, None]
 

@@ -22,15 +22,15 @@ from typing import Literal
 
 import numpy as np
 
-from executive.motion.allowed import AllowedContacts
-from executive.motion.collision import CollisionChecker, Hit, Motion, PlanningScene
-from executive.motion.deviation import path_deviation, worst
-from executive.motion.ik import IKError, IKOptions, IKPath, PathIK, resample
-from executive.motion.kinematics import Panda
-from executive.motion.limits import Limits
-from executive.motion.timing import TimeParametrizer, TimingError
-from executive.robot import JointTrajectory, sample_times
-from executive.segment import CartesianPath, GripperAction, Part
+from handloop.executive.motion.allowed import AllowedContacts
+from handloop.executive.motion.collision import CollisionChecker, Hit, Motion, PlanningScene
+from handloop.executive.motion.deviation import path_deviation, worst
+from handloop.executive.motion.ik import IKError, IKOptions, IKPath, PathIK, resample
+from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.limits import Limits
+from handloop.executive.motion.timing import TimeParametrizer, TimingError
+from handloop.executive.robot import JointTrajectory, sample_times
+from handloop.executive.segment import CartesianPath, GripperAction, Part
 
 FailureKind = Literal["unreachable", "collision", "limits"]
 STAGES = ("waypoints", "ik", "timing", "collision")

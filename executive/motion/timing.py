@@ -39,10 +39,10 @@ try:  # eigenpy ships with pinocchio; its LU solve is cheaper than numpy's gener
 except ImportError:  # pragma: no cover - pinocchio always brings eigenpy
     _LU = None
 
-from executive.motion.kinematics import pose_error
-from executive.motion.limits import Limits
-from executive.motion.piecewise import JerkPieces, shared
-from executive.robot import N_JOINTS, JointTrajectory
+from handloop.executive.motion.kinematics import pose_error
+from handloop.executive.motion.limits import Limits
+from handloop.executive.motion.piecewise import JerkPieces, shared
+from handloop.executive.robot import N_JOINTS, JointTrajectory
 
 RATE = 1000.0  # Hz, the Panda's control rate
 HEADROOM_V = 0.9  # fraction of the velocity limit the spline may use

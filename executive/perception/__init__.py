@@ -8,11 +8,11 @@ rejected; :mod:`locate` ties it together. Files: :mod:`camera` (camera model),
 :mod:`registry` (marker registry); :mod:`layout` decides where markers sit on each container kind.
 """
 
-from executive.perception.camera import CameraError, CameraModel
-from executive.perception.limits import TrustLimits
-from executive.perception.locate import PerceptionError, PerceptionSource, locate, not_located
-from executive.perception.registry import MarkerEntry, MarkerRegistry, RegistryError
-from executive.perception.trust import ContainerEstimate
+from handloop.executive.perception.camera import CameraError, CameraModel
+from handloop.executive.perception.limits import TrustLimits
+from handloop.executive.perception.locate import PerceptionError, PerceptionSource, locate, not_located
+from handloop.executive.perception.registry import MarkerEntry, MarkerRegistry, RegistryError
+from handloop.executive.perception.trust import ContainerEstimate
 
 __all__ = [
     "CameraError", "CameraModel", "ContainerEstimate", "MarkerEntry", "MarkerRegistry", "PerceptionError",

@@ -15,9 +15,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from executive import geometry as g
-from executive.perception.jsonfile import check_header, check_rigid, read_json, write_json
-from executive.scene import CameraSpec
+from handloop.executive import geometry as g
+from handloop.executive.perception.jsonfile import check_header, check_rigid, read_json, write_json
+from handloop.executive.scene import CameraSpec
 
 FORMAT = "handloop.camera"
 VERSION = 1

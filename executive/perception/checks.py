@@ -22,11 +22,11 @@ from typing import Literal
 
 import numpy as np
 
-from executive.perception.camera import CameraModel
-from executive.perception.detect import Detection
-from executive.perception.estimate import MarkerView, PlanarFit, Pose2, free_pose, ippe_branches, planar_fit, planar_guess
-from executive.perception.limits import TrustLimits
-from executive.perception.registry import MarkerEntry, MarkerRegistry
+from handloop.executive.perception.camera import CameraModel
+from handloop.executive.perception.detect import Detection
+from handloop.executive.perception.estimate import MarkerView, PlanarFit, Pose2, free_pose, ippe_branches, planar_fit, planar_guess
+from handloop.executive.perception.limits import TrustLimits
+from handloop.executive.perception.registry import MarkerEntry, MarkerRegistry
 
 FrameStatus = Literal["ok", "not_seen", "rejected"]
 

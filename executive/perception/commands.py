@@ -24,13 +24,13 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from executive.perception.camera import CameraError, CameraModel
-from executive.perception.detect import MarkerDetector
-from executive.perception.limits import TrustLimits
-from executive.perception.locate import Grab, PerceptionError, judge_image, locate
-from executive.perception.registry import MarkerRegistry, RegistryError
-from executive.perception.trust import ContainerEstimate, fuse
-from executive.scene import Scene, SceneError
+from handloop.executive.perception.camera import CameraError, CameraModel
+from handloop.executive.perception.detect import MarkerDetector
+from handloop.executive.perception.limits import TrustLimits
+from handloop.executive.perception.locate import Grab, PerceptionError, judge_image, locate
+from handloop.executive.perception.registry import MarkerRegistry, RegistryError
+from handloop.executive.perception.trust import ContainerEstimate, fuse
+from handloop.executive.scene import Scene, SceneError
 
 SceneFrames = Callable[[str, int], tuple[Scene, Grab]]
 """The sim's renderer: (task, configuration) -> (the scene with its true poses, a camera grab)."""

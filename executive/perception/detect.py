@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from executive.perception.edges import refine_corners
-from executive.perception.registry import DICTIONARY
+from handloop.executive.perception.edges import refine_corners
+from handloop.executive.perception.registry import DICTIONARY
 
 REFINEMENTS = {
     "edge": cv2.aruco.CORNER_REFINE_CONTOUR,

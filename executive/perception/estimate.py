@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from executive import geometry as g
-from executive.perception.camera import CameraModel
-from executive.perception.registry import MarkerEntry, marker_corners
+from handloop.executive import geometry as g
+from handloop.executive.perception.camera import CameraModel
+from handloop.executive.perception.registry import MarkerEntry, marker_corners
 
 Pose2 = tuple[float, float, float]  # x, y (m), yaw (rad)
 

@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from executive import geometry as g
-from executive.scene import ContainerSpec, MarkerSpec
+from handloop.executive import geometry as g
+from handloop.executive.scene import ContainerSpec, MarkerSpec
 
 CELLS = 6  # DICT_4X4: 4 data cells plus a one-cell black border on each side
 QUIET_CELLS = 1  # white margin printed around the black square, in cells

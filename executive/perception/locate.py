@@ -13,13 +13,13 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from executive.perception.camera import CameraModel
-from executive.perception.checks import FrameVerdict, judge_frame
-from executive.perception.detect import MarkerDetector
-from executive.perception.limits import TrustLimits
-from executive.perception.registry import MarkerRegistry
-from executive.perception.trust import ContainerEstimate, fuse
-from executive.scene import Scene
+from handloop.executive.perception.camera import CameraModel
+from handloop.executive.perception.checks import FrameVerdict, judge_frame
+from handloop.executive.perception.detect import MarkerDetector
+from handloop.executive.perception.limits import TrustLimits
+from handloop.executive.perception.registry import MarkerRegistry
+from handloop.executive.perception.trust import ContainerEstimate, fuse
+from handloop.executive.scene import Scene
 
 Grab = Callable[[], np.ndarray]
 

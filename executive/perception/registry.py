@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from executive.perception.jsonfile import check_header, check_rigid, read_json, write_json
-from executive.scene import KINDS, Scene
+from handloop.executive.perception.jsonfile import check_header, check_rigid, read_json, write_json
+from handloop.executive.scene import KINDS, Scene
 
 FORMAT = "handloop.markers"
 VERSION = 1

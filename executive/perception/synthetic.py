@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from executive import geometry as g
-from executive.perception.camera import CameraModel
-from executive.perception.registry import DICTIONARY
-from executive.scene import TAB_THICKNESS, ContainerSpec, Scene
+from handloop.executive import geometry as g
+from handloop.executive.perception.camera import CameraModel
+from handloop.executive.perception.registry import DICTIONARY
+from handloop.executive.scene import TAB_THICKNESS, ContainerSpec, Scene
 
 TABLE_GREY = 120
 FOOTPRINT_GREY = 70

@@ -16,10 +16,10 @@ from typing import Literal
 
 import numpy as np
 
-from executive import geometry as g
-from executive.perception.checks import FrameVerdict
-from executive.perception.estimate import Pose2
-from executive.perception.limits import TrustLimits
+from handloop.executive import geometry as g
+from handloop.executive.perception.checks import FrameVerdict
+from handloop.executive.perception.estimate import Pose2
+from handloop.executive.perception.limits import TrustLimits
 
 Status = Literal["located", "not_seen", "rejected"]
 

@@ -9,12 +9,12 @@
 See ``docs/trees.md`` for the semantics of every built-in node.
 """
 
-from executive.trees.builtins import builtin_models
-from executive.trees.groot import models_xml
-from executive.trees.ports import PortError
-from executive.trees.problems import Problem, TreeError
-from executive.trees.validate import validate
-from executive.trees.xml_loader import BuiltTree, NodeInfo, load_tree, tick_once
+from handloop.executive.trees.builtins import builtin_models
+from handloop.executive.trees.groot import models_xml
+from handloop.executive.trees.ports import PortError
+from handloop.executive.trees.problems import Problem, TreeError
+from handloop.executive.trees.validate import validate
+from handloop.executive.trees.xml_loader import BuiltTree, NodeInfo, load_tree, tick_once
 
 __all__ = [
     "BuiltTree", "NodeInfo", "PortError", "Problem", "TreeError",

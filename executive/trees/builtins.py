@@ -25,8 +25,8 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from executive.registry import NodeArgs, NodeModel, Port, PortValue
-from executive.trees.ports import LiteralPort
+from handloop.executive.registry import NodeArgs, NodeModel, Port, PortValue
+from handloop.executive.trees.ports import LiteralPort
 
 Ticking = Generator[Behaviour, None, Status]
 

@@ -8,12 +8,12 @@ existing trees and do not recurse, and the TreeNodesModel agrees with the regist
 
 from __future__ import annotations
 
-from executive.registry import NodeModel, Registry
-from executive.trees.document import Document
-from executive.trees.groot import SubtreeModel, check_models, subtree_models
-from executive.trees.ports import KEY_NAME, Ref, convert, parse_value, type_label
-from executive.trees.problems import Problem, suggest
-from executive.trees.xmldoc import XElement
+from handloop.executive.registry import NodeModel, Registry
+from handloop.executive.trees.document import Document
+from handloop.executive.trees.groot import SubtreeModel, check_models, subtree_models
+from handloop.executive.trees.ports import KEY_NAME, Ref, convert, parse_value, type_label
+from handloop.executive.trees.problems import Problem, suggest
+from handloop.executive.trees.xmldoc import XElement
 
 GENERIC_TAGS = ("Action", "Condition", "Control", "Decorator")
 # Levels of nodes from the main tree's root to its deepest leaf, SubTrees included.

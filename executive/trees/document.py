@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-from executive.trees.problems import Problem, TreeError
-from executive.trees.xmldoc import XElement, parse, read_bytes
+from handloop.executive.trees.problems import Problem, TreeError
+from handloop.executive.trees.xmldoc import XElement, parse, read_bytes
 
 MAX_INCLUDES = 64
 

@@ -17,10 +17,10 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
-from executive.registry import NodeModel, Registry
-from executive.trees.builtins import builtin_models
-from executive.trees.problems import Problem, suggest
-from executive.trees.xmldoc import XElement
+from handloop.executive.registry import NodeModel, Registry
+from handloop.executive.trees.builtins import builtin_models
+from handloop.executive.trees.problems import Problem, suggest
+from handloop.executive.trees.xmldoc import XElement
 
 CATEGORIES = ("Action", "Condition", "Control", "Decorator")
 PORT_TAGS = {"input_port": "input", "output_port": "output", "inout_port": "inout"}

@@ -21,7 +21,7 @@ import py_trees
 from py_trees.common import Access
 from py_trees.ports_utils import convert_str_to_type
 
-from executive.registry import Port
+from handloop.executive.registry import Port
 
 _KEY = r"[A-Za-z_][A-Za-z0-9_]*"
 _REF = re.compile(r"^\{(@?)(" + _KEY + r"|=)\}$")

@@ -14,7 +14,7 @@ from pathlib import Path
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from executive.trees.xml_loader import BuiltTree
+from handloop.executive.trees.xml_loader import BuiltTree
 
 STATUS_MARK = {Status.SUCCESS: "✓", Status.FAILURE: "✕", Status.RUNNING: "*", Status.INVALID: "-"}
 COLOURS = {"Control": "#cfe2f3", "Decorator": "#fff2cc", "Action": "#d9ead3",

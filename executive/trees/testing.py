@@ -15,8 +15,8 @@ from typing import Any
 import py_trees
 from py_trees.common import Status
 
-from executive.registry import NodeArgs, NodeModel, Port, Registry
-from executive.trees.builtins import builtin_models
+from handloop.executive.registry import NodeArgs, NodeModel, Port, Registry
+from handloop.executive.trees.builtins import builtin_models
 
 _LETTERS = {"R": Status.RUNNING, "S": Status.SUCCESS, "F": Status.FAILURE}
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from executive.registry import Registry
-from executive.trees.problems import Problem, TreeError
-from executive.trees.xml_loader import load_tree
+from handloop.executive.registry import Registry
+from handloop.executive.trees.problems import Problem, TreeError
+from handloop.executive.trees.xml_loader import load_tree
 
 
 def validate(path: str | Path, registry: Registry) -> list[Problem]:

@@ -28,16 +28,16 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Access, Status
 
-from executive.registry import NodeArgs, NodeModel, PortValue, Registry
-from executive.trees.builtins import SubTreeNode, halt
-from executive.trees.checks import check_document, node_type, port_attrs
-from executive.trees.document import Document, read_document
-from executive.trees.groot import SubtreeModel, subtree_models
-from executive.trees.ports import (
+from handloop.executive.registry import NodeArgs, NodeModel, PortValue, Registry
+from handloop.executive.trees.builtins import SubTreeNode, halt
+from handloop.executive.trees.checks import check_document, node_type, port_attrs
+from handloop.executive.trees.document import Document, read_document
+from handloop.executive.trees.groot import SubtreeModel, subtree_models
+from handloop.executive.trees.ports import (
     BlackboardPort, LiteralPort, Ref, Scope, UnsetPort, convert, parse_value, port_default,
 )
-from executive.trees.problems import Problem, TreeError
-from executive.trees.xmldoc import XElement
+from handloop.executive.trees.problems import Problem, TreeError
+from handloop.executive.trees.xmldoc import XElement
 
 _instances = itertools.count(1)
 

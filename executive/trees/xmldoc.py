@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.parsers import expat
 
-from executive.trees.problems import Problem, TreeError
+from handloop.executive.trees.problems import Problem, TreeError
 
 MAX_BYTES = 1 << 20
 MAX_DEPTH = 256
