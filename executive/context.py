@@ -18,7 +18,7 @@ from handloop.executive.world import Observation, WorldState
 
 
 @dataclass
-class Plan:
+class StepPlan:
     """What one step will send: joint trajectories and gripper actions, in order."""
 
     items: list[JointTrajectory | GripperAction]
@@ -33,7 +33,7 @@ class StepPlanner(Protocol):
     message) when a part is unreachable, in collision or beyond the robot's limits.
     """
 
-    def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> Plan: ...
+    def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> StepPlan: ...
 
 
 @dataclass

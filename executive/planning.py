@@ -1,10 +1,10 @@
 """The step nodes' planner: the world state as a planning scene, then the motion pipeline.
 
-:class:`MotionPlanner` is what :class:`executive.context.StepPlanner` names: it turns the
+:class:`WorldStepPlanner` is what :class:`executive.context.StepPlanner` names: it turns the
 observed world (containers where they were located, lids at their observed angles, free blocks
 where they were seen, the block in the gripper attached at its observed grip) into an
 :class:`~executive.motion.collision.PlanningScene`, picks the contacts the step allows, and hands
-the parts to :class:`~executive.motion.planner.Planner` (IK, FCL, ruckig).
+the parts to :class:`~executive.motion.planner.TrajectoryPlanner` (IK, FCL, ruckig).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from handloop.executive import geometry as g
-from handloop.executive.context import Plan
+from handloop.executive.context import StepPlan
 from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import HeldObject, PlanningScene
-from handloop.executive.motion.planner import Planner
+from handloop.executive.motion.planner import TrajectoryPlanner
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Part
 from handloop.executive.world import WorldState
@@ -38,14 +38,14 @@ def planning_scene(world: WorldState) -> PlanningScene:
     return PlanningScene.from_scene(world.scene, lids, blocks, held, finger_opening=world.robot.gripper_width)
 
 
-class MotionPlanner:
+class WorldStepPlanner:
     """Plans a step's parts against the observed world; raises ``PlanningError`` when it cannot."""
 
-    def __init__(self, planner: Planner | None = None) -> None:
-        self.planner = planner or Planner(clearance=CLEARANCE)
+    def __init__(self, planner: TrajectoryPlanner | None = None) -> None:
+        self.planner = planner or TrajectoryPlanner(clearance=CLEARANCE)
 
-    def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> Plan:
+    def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> StepPlan:
         allowed = allowed_contacts(step, roles.source or "", roles.sink or "", roles.object)
         p = self.planner.plan(step, parts, q_start, planning_scene(world), allowed)
         # The deviation from the taught path is computed when read; only logs and benchmarks need it.
-        return Plan(p.items, p.ms.get("total", 0.0), dict(p.ms))
+        return StepPlan(p.items, p.ms.get("total", 0.0), dict(p.ms))

@@ -27,7 +27,7 @@ class Contact(NamedTuple):
 
 
 @dataclass
-class Observation:
+class SimObservation:
     """The world as the sim knows it at ``time`` (s). Poses are 4x4 ``T_world_x``."""
 
     time: float
@@ -84,7 +84,7 @@ def _T(p: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     return T
 
 
-def observe(sim) -> Observation:
+def observe(sim) -> SimObservation:
     """Everything the world state needs from the sim now. ``sim`` is a ``SimRobot``."""
     d = sim.data
     ix = sim.index
@@ -102,7 +102,7 @@ def observe(sim) -> Observation:
     for con in contacts:
         if con.a in ix.finger_names and con.b in blocks:
             touching.setdefault(con.b, []).append(con.a)
-    return Observation(
+    return SimObservation(
         time=float(d.time),
         q=qpos[ix.arm_qpos].copy(),
         dq=qvel[ix.arm_dof].copy(),

@@ -23,7 +23,7 @@ from handloop.executive.context import Context
 from handloop.executive.log import TransitionLog
 from handloop.executive.loop import TickLoop
 from handloop.executive.nodes import default_registry
-from handloop.executive.planning import MotionPlanner
+from handloop.executive.planning import WorldStepPlanner
 from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.trees import load_tree
@@ -98,7 +98,7 @@ def reproduce(
     watch: bool = False,
     video: str | Path | None = None,
     timeout_s: float = 120.0,
-    planner: MotionPlanner | None = None,
+    planner: WorldStepPlanner | None = None,
     on_tick: Callable[[int], None] | None = None,
 ) -> RunReport:
     """Tick ``task``'s tree against a fresh sim of ``scene`` until it ends; judge the result."""
@@ -114,7 +114,7 @@ def reproduce(
             obs.containers = {}  # container poses come only from the Observe node's camera estimates
         return obs
 
-    ctx = Context(world, sim, clock, observation, planner or MotionPlanner(), segments)
+    ctx = Context(world, sim, clock, observation, planner or WorldStepPlanner(), segments)
     if not use_truth:
         for cid in world.containers:  # nothing is known about the containers until Observe locates them
             world.set_located(cid, False)

@@ -17,7 +17,7 @@ from .demonstration import Demonstration, DemonstrationError, GripperEvent
 from .dmp import DMPError
 from .learn import LearnResult, learn_file
 from .library import LibraryError, NoSkill, SkillLibrary, default_library_path
-from .rules import Motion, Rule, Skill, SkillError
+from .rules import MotionPrimitive, LearnedSegment, Skill, SkillError
 from .segmentation import Segmentation, SegmentationError, segment
 
 COMMAND_ATTR = "_skills_command"
@@ -95,8 +95,8 @@ def _open(args: argparse.Namespace) -> SkillLibrary:
 # ---------------------------------------------------------------- learn
 
 
-def _part_label(p: Motion | GripperEvent) -> str:
-    return "motion" if isinstance(p, Motion) else p.kind
+def _part_label(p: MotionPrimitive | GripperEvent) -> str:
+    return "motion" if isinstance(p, MotionPrimitive) else p.kind
 
 
 def _rule_dict(r: Rule) -> dict[str, Any]:
@@ -209,7 +209,7 @@ def _cmd_show(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     for r in sk.rules:
         parts = ", ".join(
             f"{n} ({p.samples} samples, {p.duration:.2f} s, {p.error_mm:.2f} mm, {p.error_deg:.2f} deg)"
-            if isinstance(p, Motion) else f"{n} {p.kind} {p.width * 1000:.0f} mm" for n, p in zip(r.part_names(), r.parts)
+            if isinstance(p, MotionPrimitive) else f"{n} {p.kind} {p.width * 1000:.0f} mm" for n, p in zip(r.part_names(), r.parts)
         )
         print(f"  {r.step:<12} {r.frame:<6} {r.t_start:>7.2f}s {r.t_end:>7.2f}s  {parts}", file=out)
     return 0

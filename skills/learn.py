@@ -19,7 +19,7 @@ from handloop.executive.geometry import inverse, pose_to_transform, quat_angle, 
 
 from .demonstration import Demonstration, GripperEvent
 from .dmp import PositionDMP, QuaternionDMP
-from .rules import TASK_STEP, Motion, Part, Provenance, Rule, Skill, TimelineStep
+from .rules import TASK_STEP, MotionPrimitive, Part, Provenance, LearnedSegment, Skill, TimelineStep
 from .segmentation import RuleSpan, Segmentation, SegmentationError, segment
 
 BASIS_PER_SECOND = 12.0
@@ -67,7 +67,7 @@ def _errors(pr: np.ndarray, qr: np.ndarray, p: np.ndarray, q: np.ndarray) -> tup
     return float(np.linalg.norm(pr - p, axis=1).max() * 1000.0), float(np.degrees(quat_angle(qr, q)).max())
 
 
-def fit_motion(name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> Motion:
+def fit_motion(name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> MotionPrimitive:
     """Fit a position and a quaternion DMP to one sub-segment (times from 0, poses in its frame).
 
     The kernel count starts at :data:`BASIS_PER_SECOND` and is doubled (at most
@@ -78,12 +78,12 @@ def fit_motion(name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> Motion
     duration = float(t[-1] - t[0])
     limit = min(MAX_BASIS, max(8, len(t) // 2))
     n = int(min(limit, max(8, math.ceil(duration * BASIS_PER_SECOND) + 3)))
-    best: Motion | None = None
+    best: MotionPrimitive | None = None
     for _ in range(REFINEMENTS + 1):
         pos = PositionDMP.fit(t, p, n_basis=n, method=FIT_METHOD)
         ori = QuaternionDMP.fit(t, q, n_basis=n, method=FIT_METHOD)
         err_mm, err_deg = _errors(*_reproduce(pos, ori, t), p, q)
-        motion = Motion(name, pos, ori, len(t), err_mm, err_deg)
+        motion = MotionPrimitive(name, pos, ori, len(t), err_mm, err_deg)
         miss = max(err_mm / TOLERANCE_MM, err_deg / TOLERANCE_DEG)
         if best is not None and miss > USEFUL_GAIN * max(best.error_mm / TOLERANCE_MM, best.error_deg / TOLERANCE_DEG):
             break  # twice the kernels, hardly better: what is left is noise
@@ -106,7 +106,7 @@ def _frame_pose(demo: Demonstration, frame: str) -> np.ndarray:
     return {"source": demo.T_world_source, "sink": demo.T_world_sink}.get(frame, np.eye(4))
 
 
-def _rule(demo: Demonstration, span: RuleSpan, t0: float) -> Rule:
+def _rule(demo: Demonstration, span: RuleSpan, t0: float) -> LearnedSegment:
     p, q = _in_frame(_frame_pose(demo, span.frame), demo.position, demo.quaternion)
     pieces = span.pieces()
     names = [span.step] if len(pieces) == 1 else [f"{span.step}.{i + 1}" for i in range(len(pieces))]
@@ -118,10 +118,10 @@ def _rule(demo: Demonstration, span: RuleSpan, t0: float) -> Rule:
             a, b = piece
             sl = slice(a, b + 1)
             parts.append(fit_motion(name, demo.t[sl] - demo.t[a], p[sl], q[sl]))
-    return Rule(span.step, span.frame, parts, float(demo.t[span.start] - t0), float(demo.t[span.end] - t0))
+    return LearnedSegment(span.step, span.frame, parts, float(demo.t[span.start] - t0), float(demo.t[span.end] - t0))
 
 
-def _timeline(rules: list[Rule]) -> list[TimelineStep]:
+def _timeline(rules: list[LearnedSegment]) -> list[TimelineStep]:
     return [
         TimelineStep(r.step, r.t_start, r.t_end, tuple(p for p in r.parts if isinstance(p, GripperEvent)))
         for r in rules
@@ -143,7 +143,7 @@ def learn(demo: Demonstration, *, auto_segment: bool = False, demo_path: str = "
     skill = Skill(variant="segmented", rules=rules, **common)
     sl = slice(first, last + 1)
     whole = fit_motion(TASK_STEP, demo.t[sl] - t0, demo.position[sl], demo.quaternion[sl])
-    baseline = Skill(variant="unsegmented", rules=[Rule(TASK_STEP, "world", [whole], 0.0, whole.duration)], **common)
+    baseline = Skill(variant="unsegmented", rules=[LearnedSegment(TASK_STEP, "world", [whole], 0.0, whole.duration)], **common)
     return LearnResult(skill, baseline, seg)
 
 

@@ -21,7 +21,7 @@ import numpy as np
 import platformdirs
 
 from .demonstration import DemonstrationError, TaskDescription
-from .rules import Provenance, Rule, Skill, SkillError, TaskKey, TimelineStep, Variant, part_from_dict, part_to_dict, pi_group
+from .rules import Provenance, LearnedSegment, Skill, SkillError, TaskKey, TimelineStep, Variant, part_from_dict, part_to_dict, pi_group
 
 SCHEMA_VERSION = 1
 ENV_LIBRARY = "HANDLOOP_LIBRARY"
@@ -262,7 +262,7 @@ class SkillLibrary:
                         "SELECT kind, params FROM parts WHERE skill_id = ? AND step = ? ORDER BY seq", (sid, step)
                     )
                 ]
-                rules.append(Rule(step, frame, parts, float(t_start), float(t_end)))
+                rules.append(LearnedSegment(step, frame, parts, float(t_start), float(t_end)))
             return Skill(
                 task=TaskDescription.from_dict(json.loads(row[2])),
                 variant=row[1],

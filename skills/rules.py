@@ -1,10 +1,11 @@
 """What a learned skill is: rules made of motions (DMP pairs) and gripper events (paper 3.1, 3.3).
 
 A :class:`Skill` is what one demonstration teaches for one task description: its rules in loop
-order, each in its reference frame (source, sink or world), the Pi groups (Pi_pick = pre_source +
-approach + pickup, ...), the original start and goal poses and where it came from. A rule's parts
-are :class:`Motion` sub-segments (a position DMP and a quaternion DMP over the TCP pose in the
-rule's frame) and :class:`~skills.demonstration.GripperEvent` actions between them.
+order, each as the :class:`LearnedSegment` sigma of the rule in its reference frame (source, sink
+or world), the Pi groups (Pi_pick = pre_source + approach + pickup, ...), the original start and
+goal poses and where it came from. A segment's parts are :class:`MotionPrimitive` sub-segments (a
+position DMP and a quaternion DMP over the TCP pose in the rule's frame) and
+:class:`~skills.demonstration.GripperEvent` actions between them.
 
 Everything serialises to plain JSON-compatible dicts (the skill library and ``skills export``).
 """
@@ -51,7 +52,7 @@ def pi_group(step: str) -> str:
 
 
 @dataclass
-class Motion:
+class MotionPrimitive:
     """One continuous TCP motion of a rule, learned as DMPs in the rule's frame.
 
     ``samples`` is the number of demonstration samples it was fitted to; ``error_mm`` and
@@ -103,7 +104,7 @@ class Motion:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Motion:
+    def from_dict(cls, d: dict[str, Any]) -> MotionPrimitive:
         try:
             return cls(str(d["name"]), PositionDMP.from_dict(d["position"]),
                        QuaternionDMP.from_dict(d["orientation"]), int(d["samples"]),
@@ -114,18 +115,18 @@ class Motion:
             raise SkillError(f"motion {d.get('name')!r}: {e}") from None
 
 
-Part = Union[Motion, GripperEvent]
+Part = Union[MotionPrimitive, GripperEvent]
 
 
 def part_to_dict(p: Part) -> dict[str, Any]:
-    if isinstance(p, Motion):
+    if isinstance(p, MotionPrimitive):
         return {"motion": p.to_dict()}
     return {"gripper": p.to_dict()}
 
 
 def part_from_dict(d: dict[str, Any]) -> Part:
     if "motion" in d:
-        return Motion.from_dict(d["motion"])
+        return MotionPrimitive.from_dict(d["motion"])
     if "gripper" in d:
         g = d["gripper"]
         try:
@@ -136,8 +137,11 @@ def part_from_dict(d: dict[str, Any]) -> Part:
 
 
 @dataclass
-class Rule:
-    """A rule pi = A --sigma--> B as learned: its step, frame and parts in order.
+class LearnedSegment:
+    """The segment sigma of a rule pi = A --sigma--> B as learned: its step, frame and parts in order.
+
+    (The rule itself, A and B, is :class:`executive.rules.Rule`; this is what a demonstration
+    taught for it.)
 
     ``t_start`` / ``t_end`` are the rule's times in the demonstration, relative to the task start;
     gripper events keep their times on the same clock.
@@ -156,12 +160,12 @@ class Rule:
             raise SkillError(f"rule {self.step}: unknown frame {self.frame!r}")
         if self.step in STEP_FRAME and STEP_FRAME[self.step] != self.frame:
             raise SkillError(f"rule {self.step} must be in the {STEP_FRAME[self.step]} frame, not {self.frame}")
-        if not any(isinstance(p, Motion) for p in self.parts):
+        if not any(isinstance(p, MotionPrimitive) for p in self.parts):
             raise SkillError(f"rule {self.step} has no motion")
 
     @property
-    def motions(self) -> list[Motion]:
-        return [p for p in self.parts if isinstance(p, Motion)]
+    def motions(self) -> list[MotionPrimitive]:
+        return [p for p in self.parts if isinstance(p, MotionPrimitive)]
 
     @property
     def start(self) -> np.ndarray:
@@ -201,7 +205,7 @@ class Rule:
                 "parts": [part_to_dict(p) for p in self.parts]}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Rule:
+    def from_dict(cls, d: dict[str, Any]) -> LearnedSegment:
         try:
             return cls(d["step"], d["frame"], [part_from_dict(p) for p in d["parts"]],
                        float(d["t_start"]), float(d["t_end"]))
@@ -276,7 +280,7 @@ class Skill:
 
     task: TaskDescription
     variant: Variant
-    rules: list[Rule]
+    rules: list[LearnedSegment]
     T_world_source: np.ndarray
     T_world_sink: np.ndarray
     start_pose: np.ndarray  # T_world_tcp where the demonstrated task began
@@ -306,7 +310,7 @@ class Skill:
     def steps(self) -> list[str]:
         return [r.step for r in self.rules]
 
-    def rule(self, step: str) -> Rule | None:
+    def rule(self, step: str) -> LearnedSegment | None:
         return next((r for r in self.rules if r.step == step), None)
 
     def groups(self) -> dict[str, list[str]]:
@@ -334,7 +338,7 @@ class Skill:
             return cls(
                 task=TaskDescription.from_dict(d["task"]),
                 variant=d["variant"],
-                rules=[Rule.from_dict(r) for r in d["rules"]],
+                rules=[LearnedSegment.from_dict(r) for r in d["rules"]],
                 T_world_source=np.asarray(d["T_world_source"], float),
                 T_world_sink=np.asarray(d["T_world_sink"], float),
                 start_pose=np.asarray(d["start_pose"], float),

@@ -20,7 +20,7 @@ from handloop.executive.segment import STEP_FRAME, CartesianPath, Frames, Grippe
 from .demonstration import GripperEvent
 from .library import SkillLibrary
 from .reproduce import DT_DEFAULT, SkillResolver, check_pose, frame_pose
-from .rules import TASK_STEP, Motion, Skill
+from .rules import TASK_STEP, MotionPrimitive, Skill
 
 
 class UnsegmentedProvider:
@@ -52,7 +52,7 @@ class UnsegmentedProvider:
 
     def plan(self, sk: Skill, frames: Frames) -> tuple[np.ndarray, np.ndarray]:
         """The whole-task rollout ``(t, T_world_tcp)`` for the current frames."""
-        motion: Motion = sk.rules[0].motions[0]
+        motion: MotionPrimitive = sk.rules[0].motions[0]
         first = STEP_FRAME.get(sk.timeline[0].step, "source")
         taught = {"source": sk.T_world_source, "sink": sk.T_world_sink, "world": np.eye(4)}
         start = sk.start_pose.copy()

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from handloop.executive import geometry as g
-from handloop.executive.context import Context, Plan
+from handloop.executive.context import Context, StepPlan
 from handloop.executive.registry import NodeArgs
 from handloop.executive.robot import JointTrajectory
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
@@ -64,7 +64,7 @@ class LinePlanner:
     def __init__(self) -> None:
         self.calls: list[str] = []
 
-    def plan_step(self, step, parts: list[Part], q_start, world, roles) -> Plan:
+    def plan_step(self, step, parts: list[Part], q_start, world, roles) -> StepPlan:
         self.calls.append(step)
         items: list = []
         for p in parts:
@@ -75,7 +75,7 @@ class LinePlanner:
             q[0] = q_start  # the path starts where the robot is
             dq = np.gradient(q, p.t, axis=0)
             items.append(JointTrajectory(p.t - p.t[0] + np.arange(len(p.t)) * 1e-9, q, dq, np.zeros_like(q), p.name))
-        return Plan(items, plan_ms=0.1)
+        return StepPlan(items, plan_ms=0.1)
 
 
 class GoalSegments:

@@ -9,7 +9,7 @@ import pytest
 from handloop.executive import geometry as g
 from handloop.executive.motion import bounds
 from handloop.executive.motion.allowed import NONE, AllowedContacts, allowed_contacts
-from handloop.executive.motion.collision import CollisionChecker, HeldObject, Motion, PlanningScene, urdf_collision_geoms
+from handloop.executive.motion.collision import CollisionChecker, HeldObject, SweptMotion, PlanningScene, urdf_collision_geoms
 from handloop.executive.motion.ik import PathIK, waypoints
 from handloop.executive.motion.kinematics import HOME, Panda
 from handloop.executive.motion.timing import TimeParametrizer
@@ -162,13 +162,13 @@ def test_clear_path_into_a_crate_passes(panda, checker, ik):
     allowed = allowed_contacts("approach", "crate_a", "crate_b", "block_1")
     world = checker.compile(PlanningScene.from_scene(scene), allowed)
     timed = TimeParametrizer().follow(res.t, res.q, res.T_tcp)
-    motion = Motion.timed(res.q, timed.tv, timed.motion, timed.waypoint_times, 1000.0, timed.peaks)
+    motion = SweptMotion.timed(res.q, timed.tv, timed.motion, timed.waypoint_times, 1000.0, timed.peaks)
     assert checker.check_path(motion, res.joints, world) is None
-    assert checker.check_path(Motion.linear(res.q), res.joints, world) is None
+    assert checker.check_path(SweptMotion.linear(res.q), res.joints, world) is None
     # Fingers closed to the block's width around it: without the allowed contacts, a collision.
     closed = PlanningScene.from_scene(scene, finger_opening=0.04)
-    assert checker.check_path(Motion.linear(res.q), res.joints, checker.compile(closed, allowed)) is None
-    hit = checker.check_path(Motion.linear(res.q), res.joints, checker.compile(closed, NONE))
+    assert checker.check_path(SweptMotion.linear(res.q), res.joints, checker.compile(closed, allowed)) is None
+    hit = checker.check_path(SweptMotion.linear(res.q), res.joints, checker.compile(closed, NONE))
     assert hit is not None and hit.obstacle == "block_1" and hit.body.startswith("panda_")
 
 
@@ -180,12 +180,12 @@ def test_motion_through_a_thin_wall_between_clear_samples_is_caught(panda, check
     assert checker.check_config(qa, world) == [] and checker.check_config(qb, world) == []
     q = np.array([qa, qb])
     joints = np.array([panda.joint_poses(x) for x in q])
-    hit = checker.check_path(Motion.linear(q), joints, world)
+    hit = checker.check_path(SweptMotion.linear(q), joints, world)
     assert hit is not None and hit.between and hit.sample == 0 and hit.obstacle == "wall/thin"
     # The same through the timed trajectory the robot would execute.
     tp = TimeParametrizer()
     timed = tp.follow(np.array([0.0, 1.0]), q)
-    motion = Motion.timed(q, timed.tv, timed.motion, timed.waypoint_times, tp.rate)
+    motion = SweptMotion.timed(q, timed.tv, timed.motion, timed.waypoint_times, tp.rate)
     hit = checker.check_path(motion, joints, world)
     assert hit is not None and hit.between and hit.obstacle == "wall/thin"
 

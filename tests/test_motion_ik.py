@@ -9,7 +9,7 @@ from handloop.executive import geometry as g
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.ik import IKError, IKOptions, PathIK, resample, waypoints
 from handloop.executive.motion.kinematics import HOME, Panda, pose_error
-from handloop.executive.motion.planner import Planner, PlanningError
+from handloop.executive.motion.planner import TrajectoryPlanner, PlanningError
 from handloop.executive.motion.allowed import NONE
 from handloop.executive.scene import Scene
 from handloop.executive.segment import CartesianPath
@@ -124,7 +124,7 @@ def test_planner_reports_unreachable_with_step_part_sample_pose(panda):
     T_home = panda.fk(HOME)
     far = g.transform(T_home[:3, :3], np.array([1.4, 0.0, 0.3]))
     t, T = line(T_home, far)
-    planner = Planner(panda=panda)
+    planner = TrajectoryPlanner(panda=panda)
     scene = PlanningScene.from_scene(Scene([], []))
     with pytest.raises(PlanningError) as e:
         planner.plan("approach", [CartesianPath("approach.1", t, T)], HOME, scene, NONE)

@@ -13,15 +13,15 @@ from handloop.executive.motion import bench
 from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.kinematics import HOME
-from handloop.executive.motion.planner import Planner, PlanningError
+from handloop.executive.motion.planner import TrajectoryPlanner, PlanningError
 from handloop.executive.robot import JointTrajectory
 from handloop.executive.scene import BoxPart
 from handloop.executive.segment import GripperAction
 
 
 @pytest.fixture(scope="module")
-def planner() -> Planner:
-    return Planner(clearance=bench.CLEARANCE)
+def planner() -> TrajectoryPlanner:
+    return TrajectoryPlanner(clearance=bench.CLEARANCE)
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from handloop.executive.geometry import inverse, planar, quat_angle, transform_t
 from handloop.executive.segment import STEP_FRAME
 from handloop.skills.demonstration import GripperEvent
 from handloop.skills.learn import learn
-from handloop.skills.rules import TASK_STEP, Motion
+from handloop.skills.rules import TASK_STEP, MotionPrimitive
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +89,7 @@ def test_unsegmented_baseline_covers_the_whole_task(box):
     base = res.baseline
     assert base.variant == "unsegmented" and base.steps == [TASK_STEP]
     whole = base.rules[0]
-    assert whole.frame == "world" and len(whole.parts) == 1 and isinstance(whole.parts[0], Motion)
+    assert whole.frame == "world" and len(whole.parts) == 1 and isinstance(whole.parts[0], MotionPrimitive)
     seg = res.segmentation
     assert whole.duration == pytest.approx(demo.t[seg.rules[-1].end] - demo.t[seg.rules[0].start])
     assert [s.step for s in base.timeline] == res.skill.steps

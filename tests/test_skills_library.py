@@ -18,7 +18,7 @@ from skills_synth import make_demo
 from handloop import skills
 from handloop.skills.learn import learn
 from handloop.skills.library import SCHEMA_VERSION, LibraryError, NoSkill, SkillLibrary, default_library_path
-from handloop.skills.rules import Motion
+from handloop.skills.rules import MotionPrimitive
 
 ROOT = Path(skills.__file__).resolve().parent.parent
 
@@ -45,7 +45,7 @@ def test_round_trip_keeps_everything(tmp_path: Path, learned):
         assert (a.step, a.frame, a.t_start, a.t_end) == (b.step, b.frame, b.t_start, b.t_end)
         assert len(a.parts) == len(b.parts)
         for pa, pb in zip(a.parts, b.parts):
-            if isinstance(pa, Motion):
+            if isinstance(pa, MotionPrimitive):
                 assert (pa.name, pa.samples, pa.error_mm) == (pb.name, pb.samples, pb.error_mm)
                 goal = pa.goal.copy()
                 goal[:3, 3] += 0.05

@@ -36,7 +36,7 @@ from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.ik import rotation_matrices, rotation_vectors
 from handloop.executive.motion.kinematics import HOME, Panda
-from handloop.executive.motion.planner import STAGES, Plan, Planner
+from handloop.executive.motion.planner import STAGES, MotionPlan, TrajectoryPlanner
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
 from handloop.executive.segment import CartesianPath, Frames, GripperAction, Part
 
@@ -240,14 +240,14 @@ def dmp_parts(panda: Panda, scene: Scene) -> PartsFor | None:
 
 @dataclass
 class TaskRun:
-    plans: list[Plan]
+    plans: list[MotionPlan]
     ms: float  # wall clock
     cpu_ms: float  # this thread's CPU time: what the planning cost without other processes' share
     rollout_ms: list[float]  # per rule, wall clock
     rollout_cpu_ms: list[float]  # per rule, CPU time
 
 
-def plan_task(planner: Planner, scene: Scene, parts: dict[str, list[Part]] | PartsFor) -> TaskRun:
+def plan_task(planner: TrajectoryPlanner, scene: Scene, parts: dict[str, list[Part]] | PartsFor) -> TaskRun:
     """Roll out (if ``parts`` is a function) and plan every rule in order, each from where the previous ends."""
     t0, c0 = time.perf_counter(), time.thread_time()
     ps = PlanningScene.from_scene(scene)
@@ -286,13 +286,13 @@ def _rate(fn, seconds: float = 0.3) -> float:
     return 1.0 / best
 
 
-def _ruckig_call(planner: Planner) -> None:
+def _ruckig_call(planner: TrajectoryPlanner) -> None:
     """One time-synchronised ruckig call as the timing makes it for a start that is not at rest."""
     q1 = HOME + 0.05
     planner.timing._ruckig(0, (HOME, np.full(7, 0.1), np.zeros(7)), (q1, np.full(7, 0.05), np.zeros(7)), 0.2, True)
 
 
-def collision_rates(planner: Planner, scene: Scene, q: np.ndarray) -> dict[str, float]:
+def collision_rates(planner: TrajectoryPlanner, scene: Scene, q: np.ndarray) -> dict[str, float]:
     """Checks per second of one configuration against the bench scene, three ways."""
     import fcl
 
@@ -366,7 +366,7 @@ def _fig(name: str, values: list[float] | float, unit: str, target: float | None
 
 def measure(repeat: int = 30) -> list[dict]:
     """Run the benchmark and return its figures."""
-    planner = Planner(clearance=CLEARANCE)
+    planner = TrajectoryPlanner(clearance=CLEARANCE)
     scene = bench_scene()
     rollouts = dmp_parts(planner.panda, scene)
     parts: dict[str, list[Part]] | PartsFor = rollouts if rollouts is not None else crate_to_crate(planner.panda, scene)

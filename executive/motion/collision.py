@@ -349,7 +349,7 @@ class CollisionChecker:
         )
 
     # --- checks -------------------------------------------------------------------------
-    def check_path(self, motion: "Motion", joints: np.ndarray | None, world: _World) -> Hit | None:
+    def check_path(self, motion: "SweptMotion", joints: np.ndarray | None, world: _World) -> Hit | None:
         """The first hit along a motion; ``joints`` are the frames at its waypoints (None: FK here).
 
         Per body b, the motion between waypoints a and b is free when
@@ -396,7 +396,7 @@ class CollisionChecker:
         return None
 
     @staticmethod
-    def _motion_bound(motion: "Motion", iv: np.ndarray, ka: np.ndarray, kb: np.ndarray, tv: np.ndarray,
+    def _motion_bound(motion: "SweptMotion", iv: np.ndarray, ka: np.ndarray, kb: np.ndarray, tv: np.ndarray,
                       D: tuple, P: tuple, R: tuple, world: _World) -> np.ndarray:
         """(K, B) the tighter of the two motion bounds of K pieces (see :mod:`executive.motion.bounds`).
 
@@ -410,7 +410,7 @@ class CollisionChecker:
         chord = bounds.chord_bound(moved, motion.duration(iv, ka, kb), motion.speed[iv], motion.accel[iv], arm, world.rho_b)
         return np.minimum(axis, chord)
 
-    def _split(self, motion: "Motion", intervals: np.ndarray, at: tuple, delta: np.ndarray, world: _World) -> Hit | None:
+    def _split(self, motion: "SweptMotion", intervals: np.ndarray, at: tuple, delta: np.ndarray, world: _World) -> Hit | None:
         """Prove the motion through waypoint ``intervals`` free by splitting it, or find a hit.
 
         A piece of an interval runs between two grid configurations of the motion (its control
@@ -588,7 +588,7 @@ class CollisionChecker:
         return Hit(i, between, world.bodies[b].name, world.names[o], d)
 
 
-class Motion:
+class SweptMotion:
     """A motion through joint waypoints, as the collision check needs it.
 
     ``q`` (N, 7) are the waypoints, ``seg_tv`` (N-1, 7) a bound on each joint's total variation
@@ -606,13 +606,13 @@ class Motion:
         self.seg_tv = np.asarray(seg_tv, float)
 
     @classmethod
-    def linear(cls, q: np.ndarray, steps: int = 1024) -> "Motion":
+    def linear(cls, q: np.ndarray, steps: int = 1024) -> "SweptMotion":
         """Straight joint-space segments between waypoints ``q`` (N, 7), ``steps`` grid steps each."""
         return _Linear(q, np.abs(np.diff(np.asarray(q, float), axis=0)), steps)
 
     @classmethod
     def timed(cls, q: np.ndarray, seg_tv: np.ndarray, motion: JerkPieces, wp_times: np.ndarray, rate: float,
-              peaks: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> "Motion":
+              peaks: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> "SweptMotion":
         """A timed trajectory through ``q`` at ``wp_times``: inside an interval, its samples at ``rate``.
 
         ``peaks()`` gives (N-1, 7) bounds on the joints' |velocity| and |acceleration| per
@@ -638,7 +638,7 @@ class Motion:
         raise NotImplementedError
 
 
-class _Linear(Motion):
+class _Linear(SweptMotion):
     def __init__(self, q: np.ndarray, seg_tv: np.ndarray, steps: int) -> None:
         super().__init__(q, seg_tv)
         self.n = int(steps)
@@ -654,7 +654,7 @@ class _Linear(Motion):
         return (np.abs(kb - ka) / self.n)[:, None] * self.seg_tv[iv]
 
 
-class _Timed(Motion):
+class _Timed(SweptMotion):
     """Waypoints of a timed trajectory; inside an interval, the control samples the robot will get.
 
     Grid index k of interval i is its k-th control sample after waypoint i (times that are

@@ -2,7 +2,7 @@
 
 The collision check runs on the timed trajectory itself, so safety does not depend on these
 figures; they say how faithfully the robot reproduces the demonstration. They are computed
-when first asked for (:attr:`executive.motion.planner.Plan.deviation`), not while planning.
+when first asked for (:attr:`executive.motion.planner.MotionPlan.deviation`), not while planning.
 """
 
 from __future__ import annotations

@@ -1,17 +1,17 @@
-"""Plan one rule end to end: its parts (world-frame TCP paths and gripper actions) -> Plan.
+"""Plan one rule end to end: its parts (world-frame TCP paths and gripper actions) -> MotionPlan.
 
 For every :class:`~executive.segment.CartesianPath`: waypoints -> IK (pinocchio) -> timing (a
 jerk-limited spline within the Panda's limits, ruckig where a start is not at rest) -> collision
 check (numpy bounds, python-fcl where they cannot decide) of every waypoint and of the timed
 motion between them, so what is checked is what the robot will execute. The trajectory is
 lazy: its 1 kHz samples are computed when it is executed. The smoothed trajectory's deviation
-from the taught path is measured on request (:attr:`Plan.deviation`).
+from the taught path is measured on request (:attr:`MotionPlan.deviation`).
 :class:`~executive.segment.GripperAction` parts pass through and change the planning scene:
 after a ``grasp`` the block nearest the TCP becomes the held object, after ``release``/``open``
 it stays where the TCP put it.
 
-Nothing is sent anywhere: the step nodes send a :class:`Plan`'s items to the robot, and send
-nothing when :meth:`Planner.plan` raises :class:`PlanningError`.
+Nothing is sent anywhere: the step nodes send a :class:`MotionPlan`'s items to the robot, and send
+nothing when :meth:`TrajectoryPlanner.plan` raises :class:`PlanningError`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from handloop.executive.motion.allowed import AllowedContacts
-from handloop.executive.motion.collision import CollisionChecker, Hit, Motion, PlanningScene
+from handloop.executive.motion.collision import CollisionChecker, Hit, SweptMotion, PlanningScene
 from handloop.executive.motion.deviation import path_deviation, worst
 from handloop.executive.motion.ik import IKError, IKOptions, IKPath, PathIK, resample
 from handloop.executive.motion.kinematics import Panda
@@ -57,7 +57,7 @@ class PlanningError(Exception):
 
 
 @dataclass
-class Plan:
+class MotionPlan:
     """What one rule sends to the robot, in order, and how planning went."""
 
     step: str
@@ -91,7 +91,7 @@ class Plan:
         return sum(tr.duration for tr in self.trajectories)
 
 
-class Planner:
+class TrajectoryPlanner:
     """Turns rule parts into time-stamped joint trajectories for one Panda."""
 
     def __init__(self, limits: Limits = Limits(), speed: float = 1.0, ik_options: IKOptions = IKOptions(),
@@ -104,7 +104,7 @@ class Planner:
         self.timing = TimeParametrizer(limits)
 
     def plan(self, step: str, parts: list[Part], q_start: np.ndarray, scene: PlanningScene,
-             allowed: AllowedContacts) -> Plan:
+             allowed: AllowedContacts) -> MotionPlan:
         """Plan every part of ``step`` from joint state ``q_start``. Raises :class:`PlanningError`."""
         t_start = (time.perf_counter(), time.thread_time())
         ms = dict.fromkeys(STAGES + tuple("cpu/" + s for s in STAGES), 0.0)
@@ -127,7 +127,7 @@ class Planner:
         counts["fcl_queries"] = self.collision.checks - queries0
         ms["total"], ms["cpu/total"] = 0.0, 0.0
         _lap(ms, "total", t_start)
-        return Plan(step, items, scene, q, ms, counts, dev)
+        return MotionPlan(step, items, scene, q, ms, counts, dev)
 
     # --- one path -----------------------------------------------------------------------
     def _path(self, step: str, part: CartesianPath, q: np.ndarray, scene: PlanningScene, allowed: AllowedContacts,
@@ -153,7 +153,7 @@ class Planner:
         counts["ruckig_calls"] += timed.ruckig_calls
         counts["samples"] += len(sample_times(traj.duration, self.timing.rate))
         world = self.collision.compile(scene, allowed)
-        motion = Motion.timed(ikp.q, timed.tv, timed.motion, timed.waypoint_times, self.timing.rate, timed.peaks)
+        motion = SweptMotion.timed(ikp.q, timed.tv, timed.motion, timed.waypoint_times, self.timing.rate, timed.peaks)
         hit = self.collision.check_path(motion, ikp.joints, world)
         _lap(ms, "collision", clock)
         if hit is not None:
