@@ -57,9 +57,7 @@ class Observe(py_trees.behaviour.Behaviour):
                 world.set_located(cid, False)
                 problems.append(f"{cid} {e.status.replace('_', ' ') if e else 'not seen'}" + (f" ({e.reason})" if e and e.reason else ""))
                 continue
-            c = world.containers[cid]
-            c.T_world = g.planar(*e.pose)
-            c.spec.pose = tuple(float(v) for v in e.pose)
+            world.containers[cid].T_world = g.planar(*e.pose)
             world.set_located(cid, True)
         world.update_derived()
         if problems:

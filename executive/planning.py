@@ -35,7 +35,8 @@ def planning_scene(world: WorldState) -> PlanningScene:
         held = HeldObject(b.id, tuple(0.5 * s for s in b.size), g.inverse(world.robot.T_world_tcp) @ b.T_world)
     lids = {c.id: c.lid_angle for c in world.containers.values() if c.lid_angle is not None}
     blocks = {b.id: b.T_world for b in world.blocks.values() if b.id != holding}
-    return PlanningScene.from_scene(world.scene, lids, blocks, held, finger_opening=world.robot.gripper_width)
+    return PlanningScene.from_scene(world.scene, lids, blocks, held, finger_opening=world.robot.gripper_width,
+                                    container_poses=world.container_poses())
 
 
 class WorldStepPlanner:

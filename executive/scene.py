@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Mapping
 
 import numpy as np
 
@@ -65,9 +65,15 @@ class MarkerSpec:
     T: np.ndarray
 
 
-@dataclass
+@dataclass(frozen=True)
 class ContainerSpec:
-    """A source or sink: its kind, where it stands, and its inner dimensions."""
+    """A source or sink: its kind, its inner dimensions, and where the scene lays it out.
+
+    Frozen: the geometry never changes at run time. ``pose`` is the *laid-out* placement (the
+    teaching pose or a configured one): the sim builds the container there and the world state
+    starts from it. Where a container is found at run time lives once, in the world state
+    (``executive.world.ContainerState.T_world``), and is passed to whatever needs it.
+    """
 
     id: str
     kind: ContainerKind
@@ -82,6 +88,7 @@ class ContainerSpec:
 
     @property
     def T_world(self) -> np.ndarray:
+        """The laid-out pose as a transform (not the observed one: see the class docstring)."""
         return g.planar(*self.pose)
 
     @property
@@ -164,9 +171,10 @@ class ContainerSpec:
         z0 = self.floor_z
         return np.array([-l / 2, -w / 2, z0]), np.array([l / 2, w / 2, z0 + h])
 
-    def contains_point(self, p_world: np.ndarray, margin: float = 0.0) -> bool:
-        """Whether a world point lies in the inner space (grown by ``margin`` metres)."""
-        p = (g.inverse(self.T_world) @ np.append(p_world, 1.0))[:3]
+    def contains_point(self, T_world: np.ndarray, p_world: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether a world point lies in the inner space (grown by ``margin`` metres) of this
+        container standing at ``T_world``."""
+        p = (g.inverse(T_world) @ np.append(p_world, 1.0))[:3]
         lo, hi = self.inner_volume()
         return bool(np.all(p >= lo - margin) and np.all(p <= hi + margin))
 
@@ -253,21 +261,32 @@ class Scene:
                 return b
         raise SceneError(f"no block {bid!r} in the scene (have: {', '.join(b.id for b in self.blocks)})")
 
-    def static_parts_world(self) -> list[BoxPart]:
-        """Table and every container's static parts, posed in the world frame."""
+    def container_poses(self) -> dict[str, np.ndarray]:
+        """Every container's laid-out pose, by id."""
+        return {c.id: c.T_world for c in self.containers}
+
+    def static_parts_world(self, poses: Mapping[str, np.ndarray] | None = None) -> list[BoxPart]:
+        """Table and every container's static parts, posed in the world frame.
+
+        ``poses``: where each container stands (container id -> ``T_world``); a container
+        missing from it stands where the scene lays it out.
+        """
         out = [self.table.part()]
         for c in self.containers:
-            Tw = c.T_world
+            Tw = (poses or {}).get(c.id, c.T_world)
             out += [BoxPart(p.name, p.half, Tw @ p.T, p.role) for p in c.parts()]
         return out
 
-    def lid_parts_world(self, angles: dict[str, float] | None = None) -> list[BoxPart]:
-        """Lids and handles posed in the world at the given lid angles (default closed)."""
+    def lid_parts_world(self, angles: Mapping[str, float] | None = None,
+                        poses: Mapping[str, np.ndarray] | None = None) -> list[BoxPart]:
+        """Lids and handles posed in the world at the given lid angles (default closed), on
+        containers standing at ``poses`` (as in :meth:`static_parts_world`)."""
         out = []
         for c in self.containers:
             if not c.has_lid:
                 continue
-            T = c.T_world @ c.T_hinge @ c.T_hinge_lid((angles or {}).get(c.id, 0.0))
+            Tw = (poses or {}).get(c.id, c.T_world)
+            T = Tw @ c.T_hinge @ c.T_hinge_lid((angles or {}).get(c.id, 0.0))
             out += [BoxPart(p.name, p.half, T @ p.T, p.role) for p in c.lid_parts()]
         return out
 

@@ -62,7 +62,11 @@ class Check:
 
 @dataclass
 class ContainerState:
-    """A source or sink as currently known."""
+    """A source or sink as currently known: its frozen geometry and the one pose it is found at.
+
+    ``T_world`` is the only run-time pose of the container; the planning scene, the inside tests
+    and the step frames read it here (the spec's ``pose`` is only where the scene laid it out).
+    """
 
     spec: ContainerSpec
     T_world: np.ndarray
@@ -122,9 +126,7 @@ class WorldState:
         r.q, r.gripper_width, r.T_world_tcp = np.asarray(obs.q, float), float(obs.gripper_width), obs.T_world_tcp
         for cid, T in obs.containers.items():
             if cid in self.containers:
-                c = self.containers[cid]
-                c.T_world = T
-                c.spec.pose = g.planar_of(T)
+                self.containers[cid].T_world = T
         for cid, a in obs.lid_angles.items():
             if cid in self.containers:
                 self.containers[cid].lid_angle = float(a)
@@ -139,6 +141,10 @@ class WorldState:
         held = self.blocks.get(self.robot.holding or "")
         if held is not None and not held.observed:
             held.T_world = self.robot.T_world_tcp.copy()  # an unseen held block is where the grip is
+
+    def container_poses(self) -> dict[str, np.ndarray]:
+        """Where every container is now (container id -> ``T_world``)."""
+        return {cid: c.T_world for cid, c in self.containers.items()}
 
     def update_derived(self) -> None:
         """Re-derive contents and holding after container poses were changed (e.g. by perception)."""
@@ -158,9 +164,9 @@ class WorldState:
         for c in self.containers.values():
             c.contents = {
                 b.id for b in self.blocks.values()
-                if b.id != r.holding and c.spec.contains_point(b.T_world[:3, 3], INSIDE_MARGIN)
+                if b.id != r.holding and c.spec.contains_point(c.T_world, b.T_world[:3, 3], INSIDE_MARGIN)
             }
-        r.inside = next((c.id for c in self.containers.values() if c.spec.contains_point(tcp, INSIDE_MARGIN)), None)
+        r.inside = next((c.id for c in self.containers.values() if c.spec.contains_point(c.T_world, tcp, INSIDE_MARGIN)), None)
 
     def _held(self, b: BlockState, finger_contacts: dict[str, int] | None) -> bool:
         width_ok = min(b.size[:2]) - GRASP_TOLERANCE <= self.robot.gripper_width <= max(b.size[:2]) + GRASP_TOLERANCE

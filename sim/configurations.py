@@ -14,7 +14,7 @@ have to come out low and close to the base). Table of all poses: ``docs/scene.md
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -109,8 +109,7 @@ def container(cid: str, kind: str, pose: Pose, first_marker: int) -> ContainerSp
         c = ContainerSpec(cid, kind, (x, y, yaw), inner=CRATE_INNER)
     else:
         raise SceneError(f"unknown container kind {kind!r}")
-    c.markers = default_markers(c, first_marker)
-    return c
+    return replace(c, markers=default_markers(c, first_marker))
 
 
 def scene_for(task: str, config: int | None = None, source_pose: Pose | None = None, sink_pose: Pose | None = None) -> Scene:

@@ -161,7 +161,7 @@ def judge(
     corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size / 2
     corners_world = corners @ T[:3, :3].T + T[:3, 3]
     snk = scene.container(sink)
-    outside = [c for c in corners_world if not snk.contains_point(c, VOLUME_MARGIN)]
+    outside = [c for c in corners_world if not snk.contains_point(obs.containers[sink], c, VOLUME_MARGIN)]
     if outside:
         x, y, z = T[:3, 3]
         reasons.append(f"{block} is not inside {sink}: centre at ({x:.3f}, {y:.3f}, {z:.3f}), {len(outside)} of 8 corners outside")

@@ -32,7 +32,7 @@ def test_rotated_source_and_sink_succeed_by_physics(provider):
     assert [s["name"] for s in r.steps] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
     assert r.collisions == []
     sink = scene_for(TASK, 8).container(SINK)
-    assert sink.contains_point(np.array(r.block_pose[:3]))
+    assert sink.contains_point(sink.T_world, np.array(r.block_pose[:3]))
     assert r.sink_pose == [0.55, 0.28, -45.0] and r.source_pose == [0.55, -0.28, 45.0]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -101,7 +103,7 @@ def wall_through(point: np.ndarray, height: float = 1.2) -> Scene:
     c = ContainerSpec("crate_a", "crate", (0.0, 0.0, 0.0), inner=(0.2, 0.16, height), tab=0.0)
     wall = next(p for p in c.parts() if p.name == "crate_a/wall_left")
     off = wall.T[:3, 3]
-    c.pose = (float(point[0] - off[0]), float(point[1] - off[1]), 0.0)
+    c = replace(c, pose=(float(point[0] - off[0]), float(point[1] - off[1]), 0.0))
     return Scene([c], [])
 
 

@@ -49,7 +49,8 @@ def test_crate_to_crate_plans_every_rule(planner, task):
     assert placedown.scene.held is not None  # carried down into the sink, let go when leave starts
     assert leave.scene.held is None
     placed = leave.scene.obstacle(bench.BLOCK)
-    assert scene.container(bench.SINK).contains_point(placed.T[:3, 3])
+    sink = scene.container(bench.SINK)
+    assert sink.contains_point(sink.T_world, placed.T[:3, 3])
 
 
 def test_a_box_in_the_way_is_a_collision_naming_both_bodies(planner, task):

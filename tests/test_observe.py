@@ -6,6 +6,7 @@ import numpy as np
 from py_trees.common import Status
 
 from handloop.executive.observe import Observe
+from handloop.executive.planning import planning_scene
 from handloop.executive.steps import STEP_CLASSES
 from tests.cell import Cell
 
@@ -36,6 +37,21 @@ def test_located_poses_enter_the_world_state():
     T = cell.world.containers["crate_a"].T_world
     assert np.allclose(T[:2, 3], [0.52, -0.2]) and np.isclose(np.arctan2(T[1, 0], T[0, 0]), np.radians(30))
     assert "crate_a at (0.520, -0.200, 30.0 deg)" in node.feedback_message
+
+
+def test_the_located_pose_is_the_one_pose_everything_reads():
+    """Located once, read everywhere: planning scene, inside tests and step frames follow the world
+    state; the scene's frozen spec keeps its laid-out pose."""
+    cell = Cell()
+    laid_out = cell.world.scene.container("crate_a").pose
+    cell.ctx.services["perception"] = Locator([Estimate("crate_a", "located", (0.40, -0.10, np.radians(90))),
+                                                Estimate("crate_b", "located", (0.5, 0.25, 0.0))])
+    Observe(cell.args("observe", source="crate_a", sink="crate_b")).tick_once()
+    assert cell.world.scene.container("crate_a").pose == laid_out
+    floor = planning_scene(cell.world).obstacle("crate_a/floor")
+    assert np.allclose(floor.T[:2, 3], [0.40, -0.10]) and np.isclose(floor.T[1, 0], 1.0)
+    # The block was standing in the crate at its laid-out pose: it is outside the moved crate.
+    assert "block_1" not in cell.world.containers["crate_a"].contents
 
 
 def test_a_rejected_container_blocks_the_task_from_starting():

@@ -2,6 +2,7 @@
 input with the field named; markers sit where the layout promises on every container kind."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from handloop.executive.scene import BlockSpec, CameraSpec, ContainerSpec, Scene
 def _scene(tab: float = 0.12) -> Scene:
     a = ContainerSpec("source", "shelf", (0.5, -0.25, np.radians(-25)), inner=(0.2, 0.26, 0.14), elevation=0.1, lip=0.015, tab=tab)
     b = ContainerSpec("sink", "crate", (0.5, 0.25, np.radians(25)), tab=tab)
-    a.markers, b.markers = default_markers(a, 0), default_markers(b, 2)
+    a, b = replace(a, markers=default_markers(a, 0)), replace(b, markers=default_markers(b, 2))
     return Scene([a, b], [BlockSpec("block_1", inside="source")])
 
 

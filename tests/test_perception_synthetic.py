@@ -1,6 +1,8 @@
 """Perception on synthetic images (markers warped into the camera through its model, blurred and
 noisy): corner accuracy, planar pose accuracy, and the trust checks against planted faults."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -24,7 +26,7 @@ def _scene(source=(0.5, -0.25, -25.0), sink=(0.5, 0.25, 25.0), source_kind="crat
     kw = dict(inner=(0.2, 0.26, 0.14), elevation=0.1, lip=0.015) if source_kind == "shelf" else dict(inner=(0.2, 0.16, 0.06))
     a = ContainerSpec("source", source_kind, (source[0], source[1], np.radians(source[2])), tab=0.12, **kw)
     b = ContainerSpec("sink", "crate", (sink[0], sink[1], np.radians(sink[2])), inner=(0.2, 0.16, 0.06), tab=0.12)
-    a.markers, b.markers = default_markers(a, 0), default_markers(b, 2)
+    a, b = replace(a, markers=default_markers(a, 0)), replace(b, markers=default_markers(b, 2))
     return Scene([a, b], [BlockSpec("block_1", inside="source")], camera=CAMERA)
 
 
@@ -145,7 +147,8 @@ def test_a_majority_of_markers_outvotes_a_flipped_one():
     sink = scene.container("sink")
     top = sink.T_tab_top()
     R = sink.markers[0].T[:3, :3]
-    sink.markers = [MarkerSpec(10 + i, 0.035, top @ g.transform(R, [0.02, y, 0.0])) for i, y in enumerate((0.06, 0.0, -0.06))]
+    sink = replace(sink, markers=[MarkerSpec(10 + i, 0.035, top @ g.transform(R, [0.02, y, 0.0])) for i, y in enumerate((0.06, 0.0, -0.06))])
+    scene.containers[1] = sink  # frozen specs: swap in the re-marked sink
     cam, reg = _setup(scene)
     est = _by_id(locate([synthetic_image(scene, cam, Faults(flipped={11}))], cam, reg, n_frames=1))
     assert est["sink"].status == "located"
@@ -170,7 +173,7 @@ def test_a_second_print_of_a_marker_is_rejected():
     cam, reg = _setup(scene)
     # An unregistered crate in view that carries a copy of the source's marker 0.
     stray = ContainerSpec("stray", "crate", (0.75, 0.0, 0.0), tab=0.12)
-    stray.markers = [MarkerSpec(0, scene.container("source").markers[0].size, default_markers(stray, 0)[0].T)]
+    stray = replace(stray, markers=[MarkerSpec(0, scene.container("source").markers[0].size, default_markers(stray, 0)[0].T)])
     img = synthetic_image(Scene(scene.containers + [stray], scene.blocks, camera=scene.camera), cam)
     est = _by_id(locate([img], cam, reg, n_frames=1))
     assert est["source"].status == "rejected" and "marker 0 seen 2 times" in est["source"].reason

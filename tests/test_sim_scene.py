@@ -1,6 +1,8 @@
 """The MuJoCo scene: every task kind and configuration builds, names match the scene, markers and
 camera agree with the description (rendered and detected), scenes round-trip through JSON."""
 
+from dataclasses import replace
+
 import cv2
 import mujoco
 import numpy as np
@@ -90,7 +92,8 @@ def test_block_starts_in_the_source_and_shelf_block_near_the_front():
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         p = data.xpos[model.body(cfg.BLOCK).id]
-        assert scene.container(cfg.SOURCE).contains_point(p)
+        source = scene.container(cfg.SOURCE)
+        assert source.contains_point(source.T_world, p)
     shelf = cfg.scene_for("shelf_to_crate").container(cfg.SOURCE)
     assert shelf.kind == "shelf" and shelf.lip > 0
 
@@ -165,6 +168,6 @@ def test_ids_the_model_could_not_tell_apart_are_refused():
     with pytest.raises(SceneError, match="used twice"):
         build_model(scene)
     scene = cfg.scene_for("crate_to_crate")
-    scene.containers[1].id = "panda_bin"
+    scene.containers[1] = replace(scene.containers[1], id="panda_bin")
     with pytest.raises(SceneError, match="panda_"):
         build_model(scene)

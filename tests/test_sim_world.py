@@ -93,7 +93,8 @@ def test_judge_succeeds_for_a_block_at_rest_in_the_sink_and_nothing_touched():
     verdict = judge(sim, "crate_to_crate", sim.scene)
     assert verdict.success, verdict.reasons
     assert verdict.collisions == []
-    assert sim.scene.container(cfg.SINK).contains_point(verdict.block_pose[:3, 3])
+    sink = sim.scene.container(cfg.SINK)
+    assert sink.contains_point(sink.T_world, verdict.block_pose[:3, 3])
 
 
 def test_judge_fails_a_block_left_in_the_source():

@@ -52,4 +52,4 @@ def test_lids_are_closed_again_and_the_block_is_in_the_sink(box):
     assert abs(obs.lid_angles[SOURCE]) < np.radians(3.0) and abs(obs.lid_angles[SINK]) < np.radians(3.0)
     assert box.verdict.success and not box.verdict.collisions
     sink = box.scene.container(SINK)
-    assert sink.contains_point(obs.blocks[BLOCK][:3, 3])
+    assert sink.contains_point(obs.containers[SINK], obs.blocks[BLOCK][:3, 3])

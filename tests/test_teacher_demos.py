@@ -35,7 +35,7 @@ def _block_in_sink(lesson) -> None:
     T = obs.blocks[BLOCK]
     corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.02
     sink = lesson.scene.container(SINK)
-    assert all(sink.contains_point(T[:3, :3] @ c + T[:3, 3], margin=0.003) for c in corners)
+    assert all(sink.contains_point(obs.containers[SINK], T[:3, :3] @ c + T[:3, 3], margin=0.003) for c in corners)
     assert obs.block_speeds[BLOCK][0] < 0.005
     assert BLOCK not in obs.finger_contacts
     assert lesson.verdict.success and not lesson.verdict.collisions

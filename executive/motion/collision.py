@@ -80,13 +80,16 @@ class PlanningScene:
         block_poses: dict[str, np.ndarray] | None = None,
         held: HeldObject | None = None,
         finger_opening: float = MAX_OPENING,
+        container_poses: dict[str, np.ndarray] | None = None,
     ) -> "PlanningScene":
-        """Table, containers, lids at ``lid_angles`` and the free blocks at ``block_poses``.
+        """Table, containers at ``container_poses``, lids at ``lid_angles`` and the free blocks
+        at ``block_poses``.
 
-        Blocks missing from ``block_poses`` stand where the scene puts them (in their
-        container); the held block is left out of the obstacles.
+        Containers missing from ``container_poses`` stand where the scene lays them out; blocks
+        missing from ``block_poses`` stand in their container; the held block is left out.
         """
-        obstacles = scene.static_parts_world() + scene.lid_parts_world(lid_angles)
+        at = {**scene.container_poses(), **(container_poses or {})}
+        obstacles = scene.static_parts_world(at) + scene.lid_parts_world(lid_angles, at)
         poses = dict(block_poses or {})
         for b in scene.blocks:
             if held is not None and b.id == held.id:
@@ -96,7 +99,7 @@ class PlanningScene:
                 if not b.inside:
                     continue  # a block that is nowhere (e.g. already in the gripper)
                 c = scene.container(b.inside)
-                T = c.T_world @ b.T_container(c)
+                T = at[c.id] @ b.T_container(c)
             obstacles.append(BoxPart(b.id, tuple(0.5 * s for s in b.size), np.asarray(T, float), "block"))
         return cls(obstacles, held, finger_opening)
 
