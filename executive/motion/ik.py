@@ -63,7 +63,6 @@ class IKOptions:
     start_ori_tol: float = np.radians(2.0)
 
 
-SMALL_TURN = 0.02  # rad between two path samples below which their rotations are blended linearly
 MAX_RESTARTS = 4
 """Waypoints the careful solver takes one at a time before it takes all the rest of a path."""
 
@@ -160,12 +159,10 @@ def resample(t: np.ndarray, T: np.ndarray, opt: IKOptions = IKOptions()) -> Wayp
     fc = f[:, None]
     out[:, :3, 3] = pos[i] + fc * d[i]
     Ri, Rn = T[i, :3, :3], T[i + 1, :3, :3]
-    if ang[i].max() < SMALL_TURN:
-        # Between two samples a few mrad apart the blend of the matrices is the geodesic to
-        # within angle^2 / 8 (below 5e-5 rad here), at a fraction of the cost.
-        out[:, :3, :3] = Ri + fc[:, :, None] * (Rn - Ri)
-    else:
-        out[:, :3, :3] = Ri @ rotation_matrices(fc * rotation_vectors(Ri.transpose(0, 2, 1) @ Rn))
+    # Always along the geodesic (exp of a fraction of the log), however small the turn: a linear
+    # blend of two matrices is no rotation (its columns shrink by ~angle^2 / 8), and the pose
+    # error read against such a target reached 0.55 deg on a plain 90 deg turn at 110 deg/s.
+    out[:, :3, :3] = Ri @ rotation_matrices(fc * rotation_vectors(Ri.transpose(0, 2, 1) @ Rn))
     out[0], out[-1] = T[0], T[-1]
     vel = d / dt[:, None]
     acc_peak = 0.0
