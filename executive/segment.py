@@ -5,6 +5,7 @@ A rule ``pi = A --sigma--> B`` is reproduced as a short list of parts: Cartesian
 Pickup, for example, is ``[GripperAction("grasp"), CartesianPath(...)]``; opening a lid is
 ``[path to handle, grasp, arc, release, path up]``.
 
+Which frame each step's segment is in is a column of the rule table (:data:`executive.rules.RULES`).
 The executive knows only these types and the :class:`SegmentProvider` protocol; where the parts
 come from (a skill library of DMPs learned from a demonstration) is the business of ``skills``.
 """
@@ -15,21 +16,6 @@ from dataclasses import dataclass
 from typing import Literal, Protocol, Union
 
 import numpy as np
-
-STEPS: tuple[str, ...] = (
-    "pre_sink", "pre_source", "approach", "pickup", "move",
-    "placedown", "leave", "post_sink", "post_source", "safemove",
-)
-"""The ten steps in the order of a full loop (paper 3.2.2)."""
-
-Frame = Literal["source", "sink", "world"]
-
-STEP_FRAME: dict[str, Frame] = {
-    "approach": "source", "pickup": "source", "pre_source": "source", "post_source": "source",
-    "placedown": "sink", "leave": "sink", "pre_sink": "sink", "post_sink": "sink",
-    "move": "world", "safemove": "world",
-}
-"""The reference frame each step's segment is taught and replayed in (paper 3.2.3)."""
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The ten step nodes of the material handling loop, as py_trees behaviours.
 
-A step node runs one rule ``pi = A --sigma--> B`` (:mod:`executive.rules`):
+A step node runs one rule ``pi = A --sigma--> B`` of the rule table (:data:`executive.rules.RULES`):
 
 1. on its first tick it checks A against the observed world; if A does not hold it fails at
    once, sends nothing, and its feedback names the step and the unmet predicate;
@@ -15,7 +15,7 @@ Halting a running step (a reactive parent, a timeout, a cancel) stops the robot.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import py_trees
@@ -24,14 +24,26 @@ from py_trees.common import Status
 from handloop.executive.context import Context, StepRecord
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.robot import Action, JointTrajectory
-from handloop.executive.rules import RULES, Roles, first_unmet
+from handloop.executive.rules import RULES, Roles, Rule, first_unmet
 from handloop.executive.segment import Frames, GripperAction, NoSegment
 
 
 class StepNode(py_trees.behaviour.Behaviour):
-    """One rule of the loop; subclasses only name their ``step``."""
+    """One rule of the loop; a subclass names its :class:`~executive.rules.Rule` and nothing else.
 
-    step: str = ""
+    The subclass's name is the node's tag in task trees; it must be the rule's ``node``.
+    """
+
+    rule: ClassVar[Rule]
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.__name__ != cls.rule.node:
+            raise TypeError(f"step node class {cls.__name__} runs rule {cls.rule.step}, whose node is {cls.rule.node}")
+
+    @property
+    def step(self) -> str:
+        return self.rule.step
 
     def __init__(self, args: NodeArgs) -> None:
         super().__init__(name=args.name or self.step)
@@ -60,7 +72,7 @@ class StepNode(py_trees.behaviour.Behaviour):
         self._items, self._index, self._failure = [], 0, None
         self._t_start = self.ctx.clock.now()
         self._plan_ms = 0.0
-        rule = RULES[self.step]
+        rule = self.rule
         roles = self._roles()
         missing = [r for r in rule.needs if getattr(roles, r) in (None, "")]
         if missing:
@@ -132,7 +144,7 @@ class StepNode(py_trees.behaviour.Behaviour):
             if self._index < len(self._items):
                 return Status.RUNNING if self._send() else Status.FAILURE
         try:
-            unmet = first_unmet(RULES[self.step].B, self.ctx.world, self._roles())
+            unmet = first_unmet(self.rule.B, self.ctx.world, self._roles())
         except KeyError as e:
             self._fail(str(e.args[0]))
             return Status.FAILURE
@@ -160,22 +172,69 @@ def _describe(item: JointTrajectory | GripperAction) -> str:
     return f"gripper {item.kind}"
 
 
-def _make(step: str, cls_name: str) -> type[StepNode]:
-    return type(cls_name, (StepNode,), {"step": step, "__doc__": f"The {step} step: {_rule_text(step)}."})
+class PreSink(StepNode):
+    """Opens (unlocks) the sink: grips its lid's handle and swings the lid open."""
+
+    rule = RULES["pre_sink"]
 
 
-def _rule_text(step: str) -> str:
-    r = RULES[step]
-    return f"checks A ({len(r.A)} predicates), runs the learned segment, checks B ({len(r.B)} predicates)"
+class PreSource(StepNode):
+    """Opens (unlocks) the source: grips its lid's handle and swings the lid open."""
+
+    rule = RULES["pre_source"]
+
+
+class Approach(StepNode):
+    """Brings the empty gripper into the source around the object."""
+
+    rule = RULES["approach"]
+
+
+class Pickup(StepNode):
+    """Grasps the object and lifts it off the source."""
+
+    rule = RULES["pickup"]
+
+
+class Move(StepNode):
+    """Carries the held object from the source to the sink."""
+
+    rule = RULES["move"]
+
+
+class Placedown(StepNode):
+    """Sets the held object down inside the sink."""
+
+    rule = RULES["placedown"]
+
+
+class Leave(StepNode):
+    """Releases the object and withdraws the empty gripper from the sink."""
+
+    rule = RULES["leave"]
+
+
+class PostSink(StepNode):
+    """Closes the sink's lid again."""
+
+    rule = RULES["post_sink"]
+
+
+class PostSource(StepNode):
+    """Closes the source's lid again."""
+
+    rule = RULES["post_source"]
+
+
+class SafeMove(StepNode):
+    """Moves the empty gripper to the safe pose, clear of every container."""
+
+    rule = RULES["safemove"]
 
 
 STEP_CLASSES: dict[str, type[StepNode]] = {
-    s: _make(s, c)
-    for s, c in (
-        ("approach", "Approach"), ("pickup", "Pickup"), ("move", "Move"), ("placedown", "Placedown"),
-        ("leave", "Leave"), ("safemove", "SafeMove"), ("pre_source", "PreSource"), ("pre_sink", "PreSink"),
-        ("post_source", "PostSource"), ("post_sink", "PostSink"),
-    )
+    cls.rule.step: cls
+    for cls in (PreSink, PreSource, Approach, Pickup, Move, Placedown, Leave, PostSink, PostSource, SafeMove)
 }
 
 _PORT_DOC = {
@@ -194,9 +253,10 @@ def step_models() -> list[NodeModel]:
     unsegmented baseline, which spans source and sink).
     """
     out = []
-    for step, cls in STEP_CLASSES.items():
-        rule = RULES[step]
+    for cls in STEP_CLASSES.values():
+        rule = cls.rule
         ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", None, _PORT_DOC[n])
                       for n in ("source", "sink", "object", "skill"))
-        out.append(NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, cls.__doc__ or ""))
+        doc = f"{rule.step}: {rule.text()} ({rule.frame} frame). {cls.__doc__}"
+        out.append(NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, doc))
     return out

@@ -12,7 +12,7 @@ input marks where a rule starts (section 3.3). This module plays that person in 
   minimum-jerk profile and, in free space, a slightly bowed path; the teacher pauses after
   pressing a mark and before grasping, and the hand trembles (:class:`sim.teleop.Tremor`).
 - **The buttons**: the gripper button grasps with force (block, lid handle) or opens; the mark
-  button is pressed at the start of each rule in the paper's order (``executive.segment.STEPS``),
+  button is pressed at the start of each rule in the paper's order (``executive.rules.STEPS``),
   only the rules the task has. Pickup starts at the grasp, leave at the release.
 
 The robot follows the hand through :class:`sim.teleop.Teleop` (differential IK, 1 kHz joint

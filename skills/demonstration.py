@@ -26,7 +26,7 @@ from typing import Any, Literal
 import numpy as np
 
 from handloop.executive.geometry import planar, pose_to_transform, transform_to_pose
-from handloop.executive.segment import STEPS
+from handloop.executive.rules import STEPS
 
 FORMAT = "handloop.demonstration"
 VERSION = 1

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from handloop.executive.segment import STEPS
+from handloop.executive.rules import STEPS
 
 from .demonstration import Demonstration
 from .segmentation import Segmentation

@@ -18,7 +18,7 @@ from typing import Any, Literal, Union
 import numpy as np
 
 from handloop.executive.geometry import pose_to_transform, transform_to_pose
-from handloop.executive.segment import STEP_FRAME, STEPS, Frame
+from handloop.executive.rules import PI_GROUPS, RULES, STEP_FRAME, STEPS, Frame
 
 from .demonstration import GripperEvent, TaskDescription
 from .dmp import DMPError, PositionDMP, QuaternionDMP
@@ -29,15 +29,6 @@ VARIANTS: tuple[str, ...] = ("segmented", "unsegmented")
 TASK_STEP = "task"
 """The single rule of an unsegmented skill (the paper's baseline: one DMP over the whole task)."""
 
-PI_GROUPS: dict[str, tuple[str, ...]] = {
-    "pick": ("pre_source", "approach", "pickup"),
-    "place": ("pre_sink", "placedown", "leave"),
-    "move": ("move", "safemove"),
-    "post": ("post_sink", "post_source"),
-}
-"""Pi_pick = approach + sum(pre_source) + pickup (paper 3.3), Pi_place likewise, Pi_move, and the
-post-processing rules."""
-
 
 class SkillError(ValueError):
     """Skill data that does not make sense (malformed library row or export file)."""
@@ -45,10 +36,8 @@ class SkillError(ValueError):
 
 def pi_group(step: str) -> str:
     """The Pi group a rule belongs to (``task`` for the unsegmented baseline)."""
-    for group, steps in PI_GROUPS.items():
-        if step in steps:
-            return group
-    return TASK_STEP
+    r = RULES.get(step)
+    return r.group if r is not None else TASK_STEP
 
 
 @dataclass

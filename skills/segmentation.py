@@ -18,7 +18,7 @@ from typing import Literal, Union
 import numpy as np
 
 from handloop.executive.geometry import quat_conj, quat_log, quat_mul
-from handloop.executive.segment import STEP_FRAME, STEPS, Frame
+from handloop.executive.rules import STEP_FRAME, STEPS, Frame
 
 from .demonstration import Demonstration, GripperEvent
 

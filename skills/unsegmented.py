@@ -15,7 +15,8 @@ from typing import Iterable
 import numpy as np
 
 from handloop.executive.geometry import pose_to_transform, quat_angle, quat_conj, quat_exp, quat_log, quat_mul, transform_to_pose
-from handloop.executive.segment import STEP_FRAME, CartesianPath, Frames, GripperAction, NoSegment, Part
+from handloop.executive.rules import STEP_FRAME
+from handloop.executive.segment import CartesianPath, Frames, GripperAction, NoSegment, Part
 
 from .demonstration import GripperEvent
 from .library import SkillLibrary

@@ -7,7 +7,7 @@ import pytest
 from skills_synth import make_demo, rotated
 
 from handloop.executive.geometry import inverse, planar, quat_angle, transform_to_pose
-from handloop.executive.segment import STEP_FRAME
+from handloop.executive.rules import STEP_FRAME
 from handloop.skills.demonstration import GripperEvent
 from handloop.skills.learn import learn
 from handloop.skills.rules import TASK_STEP, MotionPrimitive

@@ -7,7 +7,7 @@ import pytest
 from skills_synth import make_demo, rotated
 
 from handloop.executive.geometry import planar
-from handloop.executive.segment import STEP_FRAME, STEPS
+from handloop.executive.rules import STEP_FRAME, STEPS
 from handloop.skills.demonstration import Demonstration, GripperEvent
 from handloop.skills.segmentation import TASK_RULES, SegmentationError, segment
 

@@ -2,23 +2,16 @@
 
 Contacts are pairs (robot side, obstacle name). The robot side is a body name of
 :mod:`executive.motion.collision` (``panda_hand``, ``panda_leftfinger``, ...) or ``"held"`` for the
-object in the gripper. Per step (paper 3.2.2):
-
-- approach: the hand and fingers with the object about to be grasped (they close around it);
-- pickup: the same until the grasp, then the held object with its support (the source floor it
-  is lifted off);
-- placedown: the held object with its support (the sink floor it is set on), then after the
-  release the hand and fingers with the object they let go of;
-- leave: the hand and fingers with the object just placed;
-- pre_source / post_source (pre_sink / post_sink): the hand and fingers with that container's lid
-  and handle. The lid moves with the robot when it is opened or closed; the planner does not
-  model that motion (the lid stays where the scene says), so these contacts cannot be checked;
-- move, safemove: nothing.
+object in the gripper. Which contacts each step may make is a column of the rule table
+(:data:`executive.rules.RULES`, ``Rule.contacts``); :func:`allowed_contacts` turns it into the
+pairs of one run's bodies and obstacle names.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+from handloop.executive.rules import Roles, rule
 
 GRIPPER_BODIES: tuple[str, ...] = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
 HELD = "held"
@@ -43,31 +36,13 @@ class AllowedContacts:
 NONE = AllowedContacts()
 
 
-def gripper_with(obstacles: list[str]) -> AllowedContacts:
-    """Hand and fingers may touch each of ``obstacles``."""
-    return AllowedContacts(frozenset((b, o) for b in GRIPPER_BODIES for o in obstacles))
-
-
-def held_with(obstacles: list[str]) -> AllowedContacts:
-    """The held object may touch each of ``obstacles``."""
-    return AllowedContacts(frozenset((HELD, o) for o in obstacles))
-
-
 def allowed_contacts(step: str, source: str, sink: str, obj: str | None) -> AllowedContacts:
     """The contacts ``step`` may make with container ids ``source``/``sink`` and object ``obj``."""
-    objs = [obj] if obj else []
-    if step == "approach":
-        return gripper_with(objs)
-    if step == "pickup":
-        return gripper_with(objs) | held_with([f"{source}/floor"])
-    if step == "placedown":
-        return gripper_with(objs) | held_with([f"{sink}/floor"])
-    if step == "leave":
-        return gripper_with(objs)
-    if step in ("pre_source", "post_source"):
-        return gripper_with([f"{source}/lid", f"{source}/handle"])
-    if step in ("pre_sink", "post_sink"):
-        return gripper_with([f"{sink}/lid", f"{sink}/handle"])
-    if step in ("move", "safemove"):
-        return NONE
-    raise ValueError(f"unknown step {step!r} (expected one of the ten steps of the loop)")
+    roles = Roles(source, sink, obj)
+    pairs: set[tuple[str, str]] = set()
+    for contact in rule(step).contacts:
+        obstacle = contact.obstacle(roles)
+        if obstacle is not None:
+            bodies = GRIPPER_BODIES if contact.side == "gripper" else (HELD,)
+            pairs.update((b, obstacle) for b in bodies)
+    return AllowedContacts(frozenset(pairs))
