@@ -192,3 +192,9 @@ def continuous_quats(q: Array) -> Array:
         if np.dot(q[i], q[i - 1]) < 0:
             q[i] = -q[i]
     return q
+
+
+def planar_error(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float]:
+    """(position distance m, |yaw difference| deg) between two planar poses (x, y, yaw rad)."""
+    dyaw = np.arctan2(np.sin(a[2] - b[2]), np.cos(a[2] - b[2]))
+    return float(np.hypot(a[0] - b[0], a[1] - b[1])), float(abs(np.degrees(dyaw)))

@@ -61,7 +61,7 @@ def test_a_wall_in_the_path_is_caught_before_the_robot_moves_into_it(provider):
 
 
 def test_cli_demo_prints_one_json_result_per_configuration(tmp_path, capsys):
-    from handloop.executive.cli import main
+    from handloop.cli import main
 
     code = main(["demo", "--config", "4", "--json", "--library", str(tmp_path / "skills.db")])
     out = json.loads(capsys.readouterr().out)
@@ -75,7 +75,7 @@ def test_cli_demo_prints_one_json_result_per_configuration(tmp_path, capsys):
 
 
 def test_cli_run_without_a_skill_says_teach_in_is_needed(tmp_path, capsys):
-    from handloop.executive.cli import main
+    from handloop.cli import main
 
     code = main(["run", "--task", TASK, "--config", "2", "--library", str(tmp_path / "empty.db")])
     assert code == 1

@@ -20,7 +20,7 @@ def test_installed_command_finds_its_trees_from_anywhere(tmp_path):
 
 
 def test_unknown_command_suggests_the_closest(capsys):
-    from handloop.executive.cli import main
+    from handloop.cli import main
 
     assert main(["tre"]) == 2
     assert "did you mean tree" in capsys.readouterr().err
@@ -31,7 +31,7 @@ def test_unknown_command_suggests_the_closest(capsys):
 def test_tree_validate_never_prints_a_traceback(tmp_path):
     bad = tmp_path / "bad.xml"
     bad.write_text('<root BTCPP_format="4"><BehaviorTree ID="A"><Sequence><Nope/></Sequence></BehaviorTree>\n')
-    out = subprocess.run([sys.executable, "-m", "handloop.executive.cli", "tree", "validate", str(bad)],
+    out = subprocess.run([sys.executable, "-m", "handloop.cli", "tree", "validate", str(bad)],
                          capture_output=True, text=True, timeout=120, cwd=os.path.dirname(os.path.dirname(__file__)))
     assert out.returncode == 1
     assert "Traceback" not in out.stdout + out.stderr

@@ -2,14 +2,14 @@
 and 1 deg, an occluded container not seen, a flipped marker texture and a lifted container
 rejected with their reasons; the perceive and bench commands on the sim camera."""
 
-import argparse
 import json
 
 import mujoco
 import numpy as np
 import pytest
 
-from handloop.executive.perception import commands
+from handloop.bench.perception import figures as bench_figures
+from handloop.cli import main
 from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.locate import PerceptionSource, locate, not_located
 from handloop.executive.perception.registry import MarkerRegistry
@@ -21,7 +21,7 @@ from handloop.sim.robot import SimRobot
 
 
 def scene_frames(task: str, config: int):
-    """What executive/cli.py hands the perception commands: the scene and a camera grab."""
+    """What the perception bench is given: the scene and a camera grab (settle-free, faster)."""
     scene = cfg.scene_for(task, config)
     robot = SimRobot.from_scene(scene, settle=0.0)
     return scene, lambda: render(robot)
@@ -122,14 +122,8 @@ def test_perception_source_is_what_observe_needs():
         assert e.status == "located" and e.sigma[0] < 0.003 and len(e.pose) == 3
 
 
-def _args(**kw):
-    base = dict(images=[], camera=None, markers=None, task=None, config=1, frames=1, save=None, json=True)
-    base.update(kw)
-    return argparse.Namespace(**base)
-
-
 def test_perceive_task_json_and_the_saved_files(tmp_path, capsys):
-    assert commands.run_perceive(_args(task="crate_to_crate", config=5, save=str(tmp_path)), scene_frames) == 0
+    assert main(["perceive", "--task", "crate_to_crate", "--config", "5", "--frames", "1", "--save", str(tmp_path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     rows = {r["id"]: r for r in out["containers"]}
     assert set(rows) == {cfg.SOURCE, cfg.SINK}
@@ -139,8 +133,8 @@ def test_perceive_task_json_and_the_saved_files(tmp_path, capsys):
         assert np.allclose(row["truth"], truth, atol=1e-4)
         assert np.allclose(row["pose"][:2], truth[:2], atol=0.005) and abs(row["pose"][2] - truth[2]) < 1.0
     # The saved frame, camera and markers work as files, without the sim.
-    args = _args(images=[str(tmp_path / "frame.png")], camera=str(tmp_path / "camera.json"), markers=str(tmp_path / "markers.json"))
-    assert commands.run_perceive(args) == 0
+    args = [str(tmp_path / "frame.png"), "--camera", str(tmp_path / "camera.json"), "--markers", str(tmp_path / "markers.json"), "--json"]
+    assert main(["perceive", *args]) == 0
     again = {r["id"]: r for r in json.loads(capsys.readouterr().out)["containers"]}
     for cid in rows:
         assert np.allclose(again[cid]["pose"], rows[cid]["pose"], atol=2e-4)
@@ -148,25 +142,25 @@ def test_perceive_task_json_and_the_saved_files(tmp_path, capsys):
 
 
 def test_perceive_errors_are_one_line(tmp_path, capsys):
-    assert commands.run_perceive(_args(task="crate_to_crate")) == 2
-    assert "needs the sim's camera" in capsys.readouterr().err
-    assert commands.run_perceive(_args(images=[str(tmp_path / "x.png")], camera=str(tmp_path / "c.json"), markers="m.json")) == 2
+    assert main(["perceive", str(tmp_path / "x.png"), "--task", "crate_to_crate"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(["perceive", str(tmp_path / "x.png"), "--camera", str(tmp_path / "c.json"), "--markers", "m.json"]) == 1
     assert "c.json: no such file" in capsys.readouterr().err
     scene = cfg.scene_for("crate_to_crate", 1)
     CameraModel.from_spec(scene.camera).save(tmp_path / "c.json")
     MarkerRegistry.from_scene(scene).save(tmp_path / "m.json")
-    files = dict(camera=str(tmp_path / "c.json"), markers=str(tmp_path / "m.json"))
-    assert commands.run_perceive(_args(images=[str(tmp_path / "x.png")], **files)) == 2
+    files = ["--camera", str(tmp_path / "c.json"), "--markers", str(tmp_path / "m.json")]
+    assert main(["perceive", str(tmp_path / "x.png"), *files]) == 1
     assert "x.png: no such image file" in capsys.readouterr().err
     (tmp_path / "x.png").write_bytes(b"not a png")
-    assert commands.run_perceive(_args(images=[str(tmp_path / "x.png")], **files)) == 2
+    assert main(["perceive", str(tmp_path / "x.png"), *files]) == 1
     assert "x.png: not an image OpenCV can read" in capsys.readouterr().err
-    assert commands.run_perceive(_args(images=[], **files)) == 2
+    assert main(["perceive", *files]) == 2
     assert "give IMAGE..." in capsys.readouterr().err
 
 
 def test_bench_figures_meet_their_targets():
-    figures = commands.bench_figures(scene_frames, ["crate_to_crate"], (1, 8), repeat=2)
+    figures = bench_figures(scene_frames, ["crate_to_crate"], (1, 8), repeat=2)
     by_name = {f["name"]: f for f in figures}
     assert set(by_name) >= {"position error, median", "position error, max", "yaw error, median", "yaw error, max", "containers located"}
     for f in figures:

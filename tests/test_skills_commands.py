@@ -2,22 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
+from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
 from skills_synth import make_demo
 
-from handloop.skills import commands
+from handloop.cli import main
 
 
 def _cli(*argv: str) -> tuple[int, str, str]:
-    parser = argparse.ArgumentParser(prog="handloop")
-    commands.add_arguments(parser.add_subparsers(dest="command", required=True))
     out, err = io.StringIO(), io.StringIO()
-    code = commands.run(parser.parse_args(list(argv)), out=out, err=err)
+    with redirect_stdout(out), redirect_stderr(err):
+        code = main(list(argv))
     return code, out.getvalue(), err.getvalue()
 
 
@@ -95,7 +94,7 @@ def test_errors_are_one_line_and_exit_1(tmp_path: Path, files):
     assert code == 1 and err.count("\n") == 1
     assert err.startswith(f"handloop learn: {broken}: truncated")
     code, _, err = _cli("skills", "show", "42", "--library", str(db))
-    assert code == 1 and err.strip() == f"handloop skills show: no skill with id 42 in {db}"
+    assert code == 1 and err.strip() == f"handloop skills: no skill with id 42 in {db}"
     junk = tmp_path / "junk.db"
     junk.write_text("no database here" * 50)
     code, _, err = _cli("skills", "list", "--library", str(junk))

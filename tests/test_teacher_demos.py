@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from handloop.sim import panda
 from handloop.sim.configurations import BLOCK, SINK, scene_for
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimRobot
-from handloop.sim.teach_command import add_teach_arguments, run_teach
+from handloop.cli import main
 from handloop.sim.teacher import MoveTo, Pause, Person, TeachError, Teacher, check_success, demonstrate, pick_from_above
 from handloop.skills.demonstration import Demonstration
 from handloop.skills.segmentation import TASK_RULES, segment
@@ -146,15 +145,9 @@ def test_a_hand_the_robot_cannot_follow_raises():
         teacher.perform([MoveTo(far, 1.0, what="far away")])
 
 
-def _args(*argv: str) -> argparse.Namespace:
-    parser = argparse.ArgumentParser()
-    add_teach_arguments(parser.add_subparsers(dest="command"))
-    return parser.parse_args(["teach", *argv])
-
-
 def test_teach_command_writes_a_loadable_demonstration(tmp_path, capsys):
     out = tmp_path / "crate.demo.json.gz"
-    assert run_teach(_args("--task", "crate_to_crate", "--out", str(out), "--seed", "3")) == 0
+    assert main(["teach", "--task", "crate_to_crate", "--out", str(out), "--seed", "3"]) == 0
     demo = Demonstration.load(out)
     assert demo.task.kind == "crate_to_crate" and demo.metadata["seed"] == 3
     assert [m.step for m in demo.marks] == list(TASK_RULES["crate_to_crate"])
@@ -163,5 +156,5 @@ def test_teach_command_writes_a_loadable_demonstration(tmp_path, capsys):
 
 
 def test_teach_command_refuses_a_directory_as_output(tmp_path, capsys):
-    assert run_teach(_args("--task", "crate_to_crate", "--out", str(tmp_path))) == 1
+    assert main(["teach", "--task", "crate_to_crate", "--out", str(tmp_path)]) == 1
     assert "is a directory" in capsys.readouterr().err

@@ -14,7 +14,8 @@ import pytest
 from py_trees.common import Status
 
 from handloop import trees
-from handloop.executive.commands import tree as tree_cmd
+from handloop.cli import main
+from handloop.cli import tree as tree_cmd
 from handloop.executive.nodes import default_registry
 from handloop.executive.registry import NodeModel, Registry
 from handloop.executive.trees import load_tree, models_xml, validate
@@ -186,7 +187,8 @@ def test_cli_show_draws(registry, tmp_path, capsys):
     out = tmp_path / "t.svg"
     assert tree_cmd.run(ns(tree_command="show", file="crate_to_crate", dot=str(out)), registry) == 0
     assert out.read_text().lstrip().startswith("<?xml") and "Approach" in out.read_text()
-    bad = tree_cmd.run(ns(tree_command="show", file="crate_to_crate", dot=str(tmp_path / "t.gif")), registry)
+    capsys.readouterr()
+    bad = main(["tree", "show", "crate_to_crate", "--dot", str(tmp_path / "t.gif")])
     assert bad == 1 and "use .svg, .png or .dot" in capsys.readouterr().err
 
 
@@ -216,10 +218,10 @@ def test_module_entry_point_never_prints_a_traceback(tmp_path):
     bad = tmp_path / "bad.xml"
     bad.write_bytes(b"<root><BehaviorTree ID='x'>\xff\xfe</root>")
     files = [str(trees.path(t)) for t in TASKS]
-    ok = subprocess.run([sys.executable, "-m", "handloop.executive.commands.tree", "validate", *files],
+    ok = subprocess.run([sys.executable, "-m", "handloop.cli", "tree", "validate", *files],
                         cwd=REPO, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stderr
-    broken = subprocess.run([sys.executable, "-m", "handloop.executive.commands.tree", "validate", str(bad), str(FOREIGN)],
+    broken = subprocess.run([sys.executable, "-m", "handloop.cli", "tree", "validate", str(bad), str(FOREIGN)],
                             cwd=REPO, capture_output=True, text=True)
     assert broken.returncode == 1
     assert "Traceback" not in broken.stderr

@@ -8,7 +8,7 @@
   provides (``--all`` adds the BT.CPP built-ins Groot2 already knows).
 
 FILE may also be the name of a shipped task kind (``crate_to_crate``), found in the installed
-``trees`` package from any working directory.
+``handloop.trees`` package from any working directory.
 """
 
 from __future__ import annotations
@@ -16,15 +16,17 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
+from handloop import trees
+from handloop.cli.errors import CommandError
 from handloop.executive.registry import Registry
 
+NAME = "tree"
+HELP = "validate, show and export task trees"
+DESCRIPTION = "Validate, show and export BehaviorTree.CPP v4 task trees."
 
-def add_arguments(subparsers: Any) -> None:
-    """Add the ``tree`` command and its sub-commands to the CLI's subparsers."""
-    parser = subparsers.add_parser("tree", help="validate, show and export task trees",
-                                   description="Validate, show and export BehaviorTree.CPP v4 task trees.")
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="tree_command", required=True, metavar="{validate,show,models}")
     v = sub.add_parser("validate", help="check tree files; FILE:LINE: message per problem")
     v.add_argument("files", nargs="+", metavar="FILE", help="tree XML file(s), or shipped task kinds")
@@ -36,7 +38,7 @@ def add_arguments(subparsers: Any) -> None:
 
 
 def default_registry() -> Registry:
-    """The full registry (built-ins, steps, conditions) of :mod:`executive.nodes`."""
+    """The full registry (built-ins, steps, conditions) of :mod:`handloop.executive.nodes`."""
     from handloop.executive.nodes import default_registry as full
 
     return full()
@@ -47,8 +49,6 @@ def resolve(name: str) -> Path:
     path = Path(name)
     if path.exists() or path.suffix:
         return path
-    from handloop import trees
-
     try:
         return trees.path(name)
     except FileNotFoundError:
@@ -91,7 +91,7 @@ def _show(name: str, out: str | None, registry: Registry) -> int:
     try:
         built = load_tree(resolve(name), registry, context=None)
     except TreeError as e:
-        for p in e.problems:
+        for p in e.problems:  # one FILE:LINE: message per problem, as validate prints them
             print(p, file=sys.stderr)
         return 1
     try:
@@ -100,21 +100,9 @@ def _show(name: str, out: str | None, registry: Registry) -> int:
         if out:
             try:
                 written = draw(built, out)
-            except (ValueError, OSError) as e:
-                print(f"handloop tree show: {e}", file=sys.stderr)
-                return 1
+            except ValueError as e:
+                raise CommandError(f"--dot {out}: {e}") from e
             print(f"drawn to {written}")
     finally:
         built.release()
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m executive.commands.tree ...``) until the CLI wires it."""
-    parser = argparse.ArgumentParser(prog="handloop")
-    add_arguments(parser.add_subparsers(dest="command", required=True))
-    return run(parser.parse_args(["tree", *(sys.argv[1:] if argv is None else argv)]))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

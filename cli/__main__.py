@@ -1,0 +1,7 @@
+"""``python -m handloop.cli``: the same as the ``handloop`` command."""
+
+import sys
+
+from handloop.cli import main
+
+sys.exit(main())

@@ -1,0 +1,27 @@
+"""Options several commands share, spelled and explained once."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from handloop.cli.errors import CommandError
+
+
+def library(parser: argparse.ArgumentParser) -> None:
+    """``--library DB``: which skill library file to use."""
+    from handloop.skills.library import default_library_path
+
+    parser.add_argument("--library", metavar="DB", help=f"skill library file (default: {default_library_path()}, or HANDLOOP_LIBRARY)")
+
+
+def json_output(parser: argparse.ArgumentParser, what: str = "the result") -> None:
+    """``--json``: machine-readable output on stdout."""
+    parser.add_argument("--json", action="store_true", help=f"print {what} as JSON")
+
+
+def check_writable(**outputs: str | None) -> None:
+    """Refuse an output file (``--log``, ``--video``, ...) whose folder does not exist, before any work."""
+    for option, path in outputs.items():
+        if path and not Path(path).parent.exists():
+            raise CommandError(f"--{option} {path}: folder {Path(path).parent} does not exist")
