@@ -70,6 +70,6 @@ class Observe(py_trees.behaviour.Behaviour):
 
 
 def observe_models() -> list[NodeModel]:
-    ports = (Port("source", str, required=False, description="id of the source container to locate"),
-             Port("sink", str, required=False, description="id of the sink container to locate"))
+    ports = (Port("source", str, required=False, default="{source}", description="id of the source container to locate"),
+             Port("sink", str, required=False, default="{sink}", description="id of the sink container to locate"))
     return [NodeModel("Observe", "Action", Observe, ports, Observe.__doc__ or "")]

@@ -237,6 +237,11 @@ STEP_CLASSES: dict[str, type[StepNode]] = {
     for cls in (PreSink, PreSource, Approach, Pickup, Move, Placedown, Leave, PostSink, PostSource, SafeMove)
 }
 
+ROLE_PORTS: tuple[str, ...] = ("source", "sink", "object", "skill")
+"""The ports of every step node. Each defaults to the blackboard key of its own name
+(``source="{source}"``), as a BT.CPP 4 port list may declare, so a tree names them only to read
+another key or a constant."""
+
 _PORT_DOC = {
     "source": "id of the source container (O)",
     "sink": "id of the sink container (I)",
@@ -255,8 +260,8 @@ def step_models() -> list[NodeModel]:
     out = []
     for cls in STEP_CLASSES.values():
         rule = cls.rule
-        ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", None, _PORT_DOC[n])
-                      for n in ("source", "sink", "object", "skill"))
+        ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", f"{{{n}}}", _PORT_DOC[n])
+                      for n in ROLE_PORTS)
         doc = f"{rule.step}: {rule.text()} ({rule.frame} frame). {cls.__doc__}"
         out.append(NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, doc))
     return out

@@ -180,7 +180,7 @@ def test_cli_show_prints_ten_steps_in_order(registry, capsys):
     names = [line.split("── ")[1].split()[0] for line in out.splitlines() if "── " in line]
     steps = [n for n in names if n in FULL_LOOP]
     assert steps == FULL_LOOP
-    assert "PreSink  source={source} sink={sink} object={object} skill={skill}" in out
+    assert "├── PreSink\n" in out  # its ports are the defaults: nothing written, nothing shown
 
 
 def test_cli_show_draws(registry, tmp_path, capsys):
@@ -241,12 +241,13 @@ def groot_saved(task: str, registry: Registry) -> str:
             if element is not tree:
                 uid += 1
                 element.set("_uid", str(uid))
-            if element.tag == "SubTree":
-                element.set("_autoremap", "false")
+            if element.tag == "SubTree":  # Groot2 writes the _autoremap box as it was loaded
+                element.set("_autoremap", element.get("_autoremap", "false"))
                 element.set("_fullpath", f"{element.get('ID')}::{uid}")
     old = root.find("TreeNodesModel")
-    subtrees = [e for e in old if e.tag == "SubTree"]
-    root.remove(old)
+    subtrees = [e for e in old if e.tag == "SubTree"] if old is not None else []
+    if old is not None:
+        root.remove(old)
     model = ET.fromstring(models_xml(registry)).find("TreeNodesModel")
     for entry in [*model, *subtrees]:
         entry.set("editable", "true")

@@ -7,7 +7,9 @@
   (The paper orders them so that the robot moves least between preparing the source and the
   pick, and between placing and closing the sink.)
 
-  Blackboard keys the caller sets: source, sink (box ids), object, skill.
+  Blackboard keys the caller sets: source, sink (box ids), object, skill. Every step reads the
+  keys of its ports' names (the ports' defaults); the SubTrees see the caller's keys through
+  _autoremap.
 -->
 <root BTCPP_format="4" main_tree_to_execute="BoxToBox">
 
@@ -15,15 +17,15 @@
     <Sequence name="box_to_box">
       <!-- Locate source and sink first (camera, or the sim's ground truth); a task whose
            containers are not reliably located does not start. -->
-      <Observe source="{source}" sink="{sink}"/>
-      <PreSink source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <PreSource source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <SubTree ID="Pick" source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <Move source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <SubTree ID="Place" source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <PostSink source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <PostSource source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <SafeMove source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <Observe/>
+      <PreSink/>
+      <PreSource/>
+      <SubTree ID="Pick" _autoremap="true"/>
+      <Move/>
+      <SubTree ID="Place" _autoremap="true"/>
+      <PostSink/>
+      <PostSource/>
+      <SafeMove/>
     </Sequence>
   </BehaviorTree>
 
@@ -31,8 +33,8 @@
   <BehaviorTree ID="Pick">
     <RetryUntilSuccessful num_attempts="2">
       <Sequence name="pick">
-        <Approach source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-        <Pickup source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+        <Approach/>
+        <Pickup/>
       </Sequence>
     </RetryUntilSuccessful>
   </BehaviorTree>
@@ -40,23 +42,9 @@
   <!-- Place = placedown + leave. -->
   <BehaviorTree ID="Place">
     <Sequence name="place">
-      <Placedown source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <Leave source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <Placedown/>
+      <Leave/>
     </Sequence>
   </BehaviorTree>
 
-  <TreeNodesModel>
-    <SubTree ID="Pick">
-      <input_port name="source">id of the source container (O)</input_port>
-      <input_port name="sink">id of the sink container (I)</input_port>
-      <input_port name="object">id of the object o_j that is moved</input_port>
-      <input_port name="skill">id of the learned skill in the library</input_port>
-    </SubTree>
-    <SubTree ID="Place">
-      <input_port name="source">id of the source container (O)</input_port>
-      <input_port name="sink">id of the sink container (I)</input_port>
-      <input_port name="object">id of the object o_j that is moved</input_port>
-      <input_port name="skill">id of the learned skill in the library</input_port>
-    </SubTree>
-  </TreeNodesModel>
 </root>

@@ -6,7 +6,9 @@
   the compartment, lifting and pulling the block out) is in the learned skill's segments, which
   run in the shelf's frame.
 
-  Blackboard keys the caller sets: source (the shelf), sink (the crate), object, skill.
+  Blackboard keys the caller sets: source (the shelf), sink (the crate), object, skill. Every
+  step reads the keys of its ports' names (the ports' defaults); the SubTrees see the caller's
+  keys through _autoremap.
 -->
 <root BTCPP_format="4" main_tree_to_execute="ShelfToCrate">
 
@@ -14,11 +16,11 @@
     <Sequence name="shelf_to_crate">
       <!-- Locate source and sink first (camera, or the sim's ground truth); a task whose
            containers are not reliably located does not start. -->
-      <Observe source="{source}" sink="{sink}"/>
-      <SubTree ID="Pick" source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <Move source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <SubTree ID="Place" source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <SafeMove source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <Observe/>
+      <SubTree ID="Pick" _autoremap="true"/>
+      <Move/>
+      <SubTree ID="Place" _autoremap="true"/>
+      <SafeMove/>
     </Sequence>
   </BehaviorTree>
 
@@ -26,8 +28,8 @@
   <BehaviorTree ID="Pick">
     <RetryUntilSuccessful num_attempts="2">
       <Sequence name="pick">
-        <Approach source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-        <Pickup source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+        <Approach/>
+        <Pickup/>
       </Sequence>
     </RetryUntilSuccessful>
   </BehaviorTree>
@@ -35,23 +37,9 @@
   <!-- Place = placedown + leave. -->
   <BehaviorTree ID="Place">
     <Sequence name="place">
-      <Placedown source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
-      <Leave source="{source}" sink="{sink}" object="{object}" skill="{skill}"/>
+      <Placedown/>
+      <Leave/>
     </Sequence>
   </BehaviorTree>
 
-  <TreeNodesModel>
-    <SubTree ID="Pick">
-      <input_port name="source">id of the source container (O)</input_port>
-      <input_port name="sink">id of the sink container (I)</input_port>
-      <input_port name="object">id of the object o_j that is moved</input_port>
-      <input_port name="skill">id of the learned skill in the library</input_port>
-    </SubTree>
-    <SubTree ID="Place">
-      <input_port name="source">id of the source container (O)</input_port>
-      <input_port name="sink">id of the sink container (I)</input_port>
-      <input_port name="object">id of the object o_j that is moved</input_port>
-      <input_port name="skill">id of the learned skill in the library</input_port>
-    </SubTree>
-  </TreeNodesModel>
 </root>

@@ -73,8 +73,14 @@ def convert(text: str, target: Any) -> Any:
 
 
 def port_default(port: Port) -> Any:
-    """The declared default of ``port``, converted to its type when declared as text."""
+    """The declared default value of ``port``, converted to its type when declared as text.
+
+    A default that is a blackboard reference (``"{source}"``) is where the port reads from, not a
+    value: while that key is not set the port reads None.
+    """
     if isinstance(port.default, str):
+        if _REF.match(port.default.strip()):
+            return None
         return convert(port.default, port.type)
     return port.default
 
