@@ -67,3 +67,32 @@ def test_bench_figures_are_json(capsys):
     assert main(["bench", "perception", "--tasks", "crate_to_crate", "--repeat", "1", "--json"]) in (0, 1)
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert {f["name"] for f in figures} >= {"position error, max", "containers located"}
+
+
+def test_run_finds_a_skill_taught_on_an_object_of_any_id(tmp_path, capsys):
+    import argparse
+    import dataclasses
+
+    from skills_synth import make_demo
+
+    from handloop.cli import run
+    from handloop.skills.library import SkillLibrary
+
+    db = str(tmp_path / "skills.db")
+    for name, obj in (("cube.json", "cube_7"), ("mug.json", "mug_2")):
+        demo = make_demo("crate_to_crate")
+        demo.task = dataclasses.replace(demo.task, object_id=obj)
+        demo.save(tmp_path / name)
+    assert main(["learn", str(tmp_path / "cube.json"), "--library", db]) == 0
+    args = argparse.Namespace(task="crate_to_crate", object=None, teach=False)
+    with SkillLibrary(db) as lib:
+        cube = lib.lookup("crate_to_crate", "crate", "crate", "cube_7")
+        assert run._skill(args, lib, "segmented") == str(cube.id)  # not "teach-in needed" for block_1
+    assert main(["learn", str(tmp_path / "mug.json"), "--library", db]) == 0
+    capsys.readouterr()
+    with SkillLibrary(db) as lib:
+        mug = lib.lookup("crate_to_crate", "crate", "crate", "mug_2")
+        assert run._skill(argparse.Namespace(task="crate_to_crate", object="mug_2", teach=False), lib, "segmented") == str(mug.id)
+    assert main(["run", "--task", "crate_to_crate", "--library", db]) == 1
+    assert capsys.readouterr().err == ("handloop run: --object: the library holds crate_to_crate skills for objects "
+                                       "cube_7, mug_2; say which\n")

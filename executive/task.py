@@ -1,0 +1,155 @@
+"""A task run: one tree ticked against a robot until it ends, and the report of how it went.
+
+:func:`run_task` is the executive's whole job for one task, whatever the robot is: the MuJoCo sim
+(``handloop.sim.session`` adds the scene, the sim robot and the physics judge around it), a robot
+on the network with the wall clock, or the kinematic stand-in of the unit tests. It knows the
+robot only through :class:`~handloop.executive.robot.Robot` and :class:`~handloop.executive.robot.Clock`,
+and the world only through the sensors' observations.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from py_trees.common import Status
+
+from handloop.executive.context import Context, StepPlanner, StepRecord
+from handloop.executive.log import TransitionLog
+from handloop.executive.loop import TickLoop
+from handloop.executive.registry import Registry
+from handloop.executive.robot import Clock, Robot
+from handloop.executive.scene import Scene
+from handloop.executive.segment import SegmentProvider
+from handloop.executive.world import Observation, WorldState
+
+RATE_HZ = 100.0
+
+
+@dataclass
+class TaskReport:
+    """How one task run went, in the shape ``handloop run --json`` prints (the sim adds its verdict)."""
+
+    task: str
+    success: bool  # the tree ended SUCCESS: every step's start and end state held
+    steps: list[dict]
+    plan_ms: float
+    duration_s: float  # on the robot's clock
+    reasons: list[str] = field(default_factory=list)
+    tree_status: str = ""
+    ticks: int = 0
+    overruns: int = 0
+    wall_s: float = 0.0
+    joint_travel_rad: float = 0.0  # summed joint motion of the arm over the run (0: nothing moved)
+    log: str | None = None
+    records: list[StepRecord] = field(default_factory=list, repr=False)  # the steps with exact times
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "records"}
+
+
+class Watch:
+    """Redraws the live tree with statuses in the terminal, a few times per wall second."""
+
+    def __init__(self, built, every_s: float = 0.2) -> None:
+        from handloop.executive.trees.render import unicode_tree
+
+        self.render = lambda: unicode_tree(built, show_status=True)
+        self.every = every_s
+        self.last = 0.0
+
+    def __call__(self, tick: int, force: bool = False) -> None:
+        now = time.perf_counter()
+        if force or now - self.last >= self.every:
+            self.last = now
+            sys.stderr.write("\x1b[H\x1b[J" + self.render())  # stdout stays clean for --json
+            sys.stderr.flush()
+
+
+def run_task(
+    tree: str | Path,
+    robot: Robot,
+    clock: Clock,
+    sensors: Callable[[], Observation],
+    segments: SegmentProvider,
+    planner: StepPlanner,
+    *,
+    scene: Scene,
+    inputs: Mapping[str, str],
+    registry: Registry | None = None,
+    services: Mapping[str, Any] | None = None,
+    containers_known: bool = True,
+    rate_hz: float = RATE_HZ,
+    timeout_s: float = 120.0,
+    log_path: str | Path | None = None,
+    watch: bool = False,
+    on_tick: Callable[[int], None] | None = None,
+) -> TaskReport:
+    """Tick the task tree in ``tree`` against ``robot`` until it ends; the run's report.
+
+    Args:
+        tree: the task tree file (BehaviorTree.CPP v4 XML).
+        robot, clock: what moves and whose time the loop keeps (sim time, or ``WallClock``).
+        sensors: a fresh observation of robot and world, read once per tick.
+        segments: the learned segments (``skills.reproduce.LibraryProvider`` or another provider).
+        planner: turns a step's segments into checked trajectories.
+        scene: the containers' and objects' geometry (where they stand comes from the sensors).
+        inputs: the main tree's blackboard entries: ``source``, ``sink``, ``object``, ``skill``.
+        registry: the node types the tree may use (default: every node of the executive).
+        services: optional extras for the nodes, e.g. ``{"perception": PerceptionSource}``.
+        containers_known: False when nothing is known about the containers until an Observe
+            node locates them (camera perception).
+        log_path: where the transition log goes (JSON lines; the caller checks it is writable).
+        watch: redraw the live tree on stderr while it runs.
+        on_tick: called after every tick with the tick count (video frames, progress).
+    """
+    from handloop.executive.nodes import default_registry
+    from handloop.executive.trees import load_tree
+
+    wall0 = time.perf_counter()
+    world = WorldState(scene, robot.joint_positions())
+    ctx = Context(world, robot, clock, sensors, planner, segments)
+    ctx.services.update(services or {})
+    if not containers_known:
+        for cid in world.containers:
+            world.set_located(cid, False)
+    ctx.refresh()
+    built = load_tree(tree, registry or default_registry(), ctx, inputs=dict(inputs))
+    log = TransitionLog(log_path)
+    travel = [0.0, robot.joint_positions()]
+
+    def measure_travel(_: int) -> None:
+        q = robot.joint_positions()
+        travel[0] += float(np.sum(np.abs(q - travel[1])))
+        travel[1] = q
+
+    hooks: list[Callable[[int], None]] = [measure_travel] + [h for h in (on_tick,) if h]
+    watcher = Watch(built) if watch else None
+    if watcher is not None:
+        hooks.append(watcher)
+    try:
+        result = TickLoop(built.root, ctx, rate_hz, log=log, on_tick=lambda k: [h(k) for h in hooks]).run(timeout_s=timeout_s)
+        if watcher is not None:
+            watcher(result.ticks, force=True)
+    finally:
+        log.close()
+        built.release()
+    reasons = []
+    if result.status != Status.SUCCESS:
+        failed = [r for r in ctx.records if r.status in ("FAILURE", "HALTED")]
+        why = (f"timed out after {timeout_s:.0f} s" if result.timed_out
+               else failed[-1].reason if failed else result.status.name)
+        reasons.append(f"tree ended {result.status.name}: {why}")
+    return TaskReport(
+        task=Path(tree).stem, success=result.status == Status.SUCCESS,
+        steps=[r.as_dict() for r in ctx.records],
+        plan_ms=round(sum(r.plan_ms for r in ctx.records), 2),
+        duration_s=round(result.duration_s, 3),
+        reasons=reasons, tree_status=result.status.name, ticks=result.ticks, overruns=result.overruns,
+        wall_s=round(time.perf_counter() - wall0, 2), joint_travel_rad=round(travel[0], 4),
+        log=str(log_path) if log_path else None, records=list(ctx.records),
+    )
