@@ -69,14 +69,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _read_image(path: str) -> np.ndarray:
-    import cv2
+    from handloop.executive.perception.image_file import read_gray
 
-    if not Path(path).is_file():
-        raise CommandError(f"{path}: no such image file")
-    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise CommandError(f"{path}: not an image OpenCV can read")
-    return img
+    return read_gray(path, CommandError)
 
 
 def _save(directory: Path, frame: np.ndarray, camera, registry) -> None:

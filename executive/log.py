@@ -13,12 +13,14 @@ state at each step boundary). ``handloop replay LOG`` prints them back.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import IO
 
 import py_trees
 from py_trees.common import Status
 
+from handloop.executive.input_limits import parse_json, read_lines
 from handloop.executive.world import WorldState
 
 
@@ -70,24 +72,57 @@ class TransitionLog:
             self._out = None
 
 
+class LogError(ValueError):
+    """A transition log that cannot be replayed; the message names the file, line and field."""
+
+
+STATUSES = tuple(s.name for s in Status)
+
+
 def replay(path: str | Path, show_world: bool = False) -> list[str]:
-    """The lines of a transition log as a readable history, failures marked."""
+    """The lines of a transition log as a readable history, failures marked.
+
+    The log may come from another machine or a crashed run, so every line is checked before it
+    is printed; a bad one raises :class:`LogError` with ``FILE:LINE`` and the reason.
+    """
     lines = []
-    for n, raw in enumerate(Path(path).read_text().splitlines(), 1):
+    for n, raw in enumerate(read_lines(path, "MAX_LOG_FILE_BYTES", "MAX_LOG_LINE_BYTES", LogError), 1):
         if not raw.strip():
             continue
-        try:
-            e = json.loads(raw)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}:{n}: not a JSON line: {err.msg}") from None
+        e = parse_json(raw, LogError, f"{path}:{n}")
         if not isinstance(e, dict) or ("world" not in e and not {"t", "node", "from", "to"} <= set(e)):
-            raise ValueError(f"{path}:{n}: not a transition (needs t, node, from, to)")
+            raise LogError(f"{path}:{n}: not a transition (needs t, node, from, to)")
+        t = _time(e.get("t"), f"{path}:{n}")
         if "world" in e:
             if show_world:
-                w = e["world"]["robot"]
-                lines.append(f"{e['t']:9.3f}s   world: holding={w['holding']} tcp in={w['inside']} width={w['gripper_width']}")
+                w = _field(_field(e, "world", path, n), "robot", path, n)
+                lines.append(f"{t:9.3f}s   world: holding={_field(w, 'holding', path, n)} "
+                             f"tcp in={_field(w, 'inside', path, n)} width={_field(w, 'gripper_width', path, n)}")
             continue
+        for key in ("node", "from", "to"):
+            if not isinstance(e[key], str):
+                raise LogError(f"{path}:{n}: {key} must be a string, got {type(e[key]).__name__}")
+        for key in ("from", "to"):
+            if e[key] not in STATUSES:
+                raise LogError(f"{path}:{n}: {key} must be one of {', '.join(STATUSES)}, got {e[key][:40]!r}")
         mark = "x" if e["to"] == "FAILURE" else ("+" if e["to"] == "SUCCESS" else " ")
         fb = f"  -- {e['feedback']}" if e.get("feedback") else ""
-        lines.append(f"{e['t']:9.3f}s {mark} {e['node']}: {e['from']} -> {e['to']}{fb}")
+        lines.append(f"{t:9.3f}s {mark} {e['node']}: {e['from']} -> {e['to']}{fb}")
     return lines
+
+
+# A run's time on the robot's clock; beyond a year it is no time a run of handloop takes.
+MAX_LOG_TIME_S = 365 * 24 * 3600.0
+
+
+def _time(v: object, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= MAX_LOG_TIME_S:
+        shown = type(v).__name__ if isinstance(v, (list, dict)) or v is None else repr(v)[:40]
+        raise LogError(f"{where}: t must be a time in seconds between 0 and {MAX_LOG_TIME_S:g}, got {shown}")
+    return float(v)
+
+
+def _field(d: object, key: str, path: str | Path, n: int) -> object:
+    if not isinstance(d, dict) or key not in d:
+        raise LogError(f"{path}:{n}: world entry has no {key!r}")
+    return d[key]

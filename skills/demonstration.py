@@ -18,13 +18,13 @@ import json
 import math
 import os
 import tempfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from handloop.executive import input_limits
 from handloop.executive.geometry import planar, pose_to_transform, transform_to_pose
 from handloop.executive.rules import STEPS
 
@@ -107,7 +107,7 @@ class GripperEvent:
     def from_dict(cls, d: Any, where: str) -> GripperEvent:
         kind = _field(d, "kind", where)
         if kind not in EVENT_KINDS:
-            raise DemonstrationError(f"{where}.kind is {kind!r}, expected one of {', '.join(EVENT_KINDS)}")
+            raise DemonstrationError(f"{where}.kind is {_short(kind)}, expected one of {', '.join(EVENT_KINDS)}")
         return cls(
             t=_number(_field(d, "t", where), f"{where}.t"),
             kind=kind,
@@ -159,6 +159,8 @@ class Demonstration:
     def __post_init__(self) -> None:
         self.t = _floats(self.t, (None,), "samples.t")
         n = len(self.t)
+        if n > input_limits.MAX_DEMO_SAMPLES:
+            raise DemonstrationError(f"samples.t: {input_limits.refusal(f'{n} samples', 'MAX_DEMO_SAMPLES')}")
         self.position = _floats(self.position, (n, 3), "samples.position")
         self.quaternion = _floats(self.quaternion, (n, 4), "samples.quaternion")
         self.joints = _floats(self.joints, (n, N_JOINTS), "samples.joints")
@@ -170,16 +172,23 @@ class Demonstration:
         t0, t1 = self.t[0], self.t[-1]
         for i, e in enumerate(self.events):
             if e.kind not in EVENT_KINDS:
-                raise DemonstrationError(f"events[{i}].kind is {e.kind!r}, expected one of {', '.join(EVENT_KINDS)}")
+                raise DemonstrationError(f"events[{i}].kind is {_short(e.kind)}, expected one of {', '.join(EVENT_KINDS)}")
             if not t0 <= e.t <= t1:
                 raise DemonstrationError(f"events[{i}] ({e.kind}) at t={e.t:.3f} s lies outside the recording [{t0:.3f}, {t1:.3f}] s")
             if not (e.width >= 0 and e.force >= 0):
                 raise DemonstrationError(f"events[{i}] ({e.kind}) has negative width or force")
+        marked: dict[str, int] = {}
         for i, m in enumerate(self.marks):
             if m.step not in STEPS:
-                raise DemonstrationError(f"marks[{i}].step is {m.step!r}, expected one of {', '.join(STEPS)}")
+                raise DemonstrationError(f"marks[{i}].step is {_short(m.step)}, expected one of {', '.join(STEPS)}")
             if not t0 <= m.t <= t1:
                 raise DemonstrationError(f"marks[{i}] ({m.step}) at t={m.t:.3f} s lies outside the recording [{t0:.3f}, {t1:.3f}] s")
+            if m.step in marked:
+                # A demonstration is one pass of the loop: a second mark would silently be ignored.
+                first = self.marks[marked[m.step]]
+                raise DemonstrationError(f"marks[{i}] marks {m.step} again at t={m.t:.3f} s (first marked at "
+                                         f"t={first.t:.3f} s by marks[{marked[m.step]}]); each rule starts once")
+            marked[m.step] = i
         if not isinstance(self.metadata, dict):
             raise DemonstrationError("metadata must be an object")
         self.events = sorted(self.events, key=lambda e: e.t)
@@ -269,10 +278,10 @@ class Demonstration:
             raise DemonstrationError("top level is not a JSON object")
         fmt = d.get("format")
         if fmt != FORMAT:
-            raise DemonstrationError(f"format is {fmt!r}, not a handloop demonstration ({FORMAT!r})")
+            raise DemonstrationError(f"format is {_short(fmt)}, not a handloop demonstration ({FORMAT!r})")
         version = d.get("version")
         if version != VERSION:
-            raise DemonstrationError(f"version {version!r} is not supported (this handloop reads version {VERSION})")
+            raise DemonstrationError(f"version {_short(version)} is not supported (this handloop reads version {VERSION})")
         samples = _field(d, "samples", "")
         events = _field(d, "events", "")
         marks = _field(d, "marks", "")
@@ -316,22 +325,12 @@ class Demonstration:
     def load(cls, path: str | os.PathLike[str]) -> Demonstration:
         """Read and validate a file; every problem raises :class:`DemonstrationError` naming ``path``."""
         path = Path(path)
-        try:
-            raw = path.read_bytes()
-        except OSError as e:
-            raise DemonstrationError(f"{path}: cannot read: {e.strerror or e}") from None
+        raw = input_limits.read_limited(path, "MAX_DEMO_FILE_BYTES", DemonstrationError)
         if raw[:2] == b"\x1f\x8b":
-            try:
-                raw = gzip.decompress(raw)
-            except (EOFError, OSError, zlib.error) as e:
-                raise DemonstrationError(f"{path}: truncated or corrupt gzip data ({e})") from None
-        try:
-            d = json.loads(raw)
-        except UnicodeDecodeError:
-            raise DemonstrationError(f"{path}: not a text file (expected JSON)") from None
-        except json.JSONDecodeError as e:
-            what = "truncated" if e.pos >= len(raw.rstrip()) - 1 else "not valid JSON"
-            raise DemonstrationError(f"{path}: {what} at line {e.lineno}, column {e.colno}: {e.msg}") from None
+            raw = input_limits.gunzip_limited(raw, "MAX_DEMO_JSON_BYTES", DemonstrationError, str(path))
+        elif len(raw) > input_limits.MAX_DEMO_JSON_BYTES:
+            raise DemonstrationError(f"{path}: {input_limits.refusal(f'JSON text of {len(raw)} bytes', 'MAX_DEMO_JSON_BYTES')}")
+        d = input_limits.parse_json(raw, DemonstrationError, str(path))
         try:
             return cls.from_dict(d)
         except DemonstrationError as e:
@@ -419,21 +418,32 @@ def _field(d: Any, key: str, where: str) -> Any:
 
 def _string(v: Any, name: str) -> str:
     if not isinstance(v, str) or not v:
-        raise DemonstrationError(f"{name} must be a non-empty string, got {v!r}")
+        raise DemonstrationError(f"{name} must be a non-empty string, got {_short(v)}")
     return v
 
 
+def _short(v: Any) -> str:
+    """``repr(v)`` cut to a length that fits in one line of an error message."""
+    if isinstance(v, int) and v.bit_length() > 64:  # repr of a 5000-digit int raises
+        return f"an integer of about {int(v.bit_length() * 0.30103) + 1} digits"
+    text = repr(v) if not isinstance(v, (list, dict)) else f"a JSON {'array' if isinstance(v, list) else 'object'}"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _number(v: Any, name: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise DemonstrationError(f"{name} must be a finite number, got {v!r}")
-    return float(v)
+    try:
+        if not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v):
+            return float(v)
+    except OverflowError:  # an int beyond any float
+        pass
+    raise DemonstrationError(f"{name} must be a finite number, got {_short(v)}")
 
 
 def _floats(v: Any, shape: tuple[int | None, ...], name: str) -> np.ndarray:
     """``v`` as a finite float array of ``shape`` (None: any length)."""
     try:
         a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise DemonstrationError(f"{name} must be an array of numbers of shape {_shape(shape)} (ragged or non-numeric)") from None
     if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
         raise DemonstrationError(f"{name} has shape {a.shape}, expected {_shape(shape)}")

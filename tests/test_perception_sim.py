@@ -145,7 +145,7 @@ def test_perceive_errors_are_one_line(tmp_path, capsys):
     assert main(["perceive", str(tmp_path / "x.png"), "--task", "crate_to_crate"]) == 2
     assert "not both" in capsys.readouterr().err
     assert main(["perceive", str(tmp_path / "x.png"), "--camera", str(tmp_path / "c.json"), "--markers", "m.json"]) == 1
-    assert "c.json: no such file" in capsys.readouterr().err
+    assert "c.json: cannot read: no such file" in capsys.readouterr().err
     scene = cfg.scene_for("crate_to_crate", 1)
     CameraModel.from_spec(scene.camera).save(tmp_path / "c.json")
     MarkerRegistry.from_scene(scene).save(tmp_path / "m.json")

@@ -57,7 +57,7 @@ def test_billion_laughs_is_refused_before_expansion(tmp_path):
 def test_oversized_file_is_refused(tmp_path):
     big = tree('<Script script="S"/>') + "<!--" + "x" * MAX_BYTES + "-->"
     out = problems(tmp_path, big)
-    assert len(out) == 1 and out[0].startswith("t.xml:0: file is") and "limited to 1048576 bytes" in out[0]
+    assert len(out) == 1 and out[0].startswith("t.xml:0: file is") and "the limit is MAX_TREE_FILE_BYTES = 1048576" in out[0]
 
 
 def test_missing_file(tmp_path):

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from handloop.executive import geometry as g
+from handloop.executive import input_limits
 from handloop.executive.perception.jsonfile import check_header, check_rigid, read_json, write_json
 from handloop.executive.scene import CameraSpec
 
@@ -114,14 +115,17 @@ class CameraModel:
             width, height = int(d["width"]), int(d["height"])
         except KeyError as e:
             raise CameraError(f"{where}: missing field {e.args[0]!r}") from None
-        except (TypeError, ValueError) as e:
+        except (TypeError, ValueError, OverflowError) as e:
             raise CameraError(f"{where}: {e}") from None
         if dist.size not in (4, 5, 8, 12, 14):
             raise CameraError(f"{where}: dist must have 4, 5, 8, 12 or 14 coefficients (OpenCV order), got {dist.size}")
+        if not np.all(np.isfinite(dist)):
+            raise CameraError(f"{where}: dist has a non-finite coefficient: {dist.tolist()}")
         if width <= 0 or height <= 0:
             raise CameraError(f"{where}: width and height must be positive, got {width} x {height}")
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise CameraError(f"{where}: K must have positive focal lengths, got fx={K[0, 0]}, fy={K[1, 1]}")
+        if width * height > input_limits.MAX_IMAGE_PIXELS:
+            raise CameraError(f"{where}: {input_limits.refusal(f'an image of {width} x {height} pixels', 'MAX_IMAGE_PIXELS')}")
+        check_intrinsics(K, width, height, where)
         check_rigid(T, CameraError, f"{where}: T_world_camera")
         return cls(K=K, width=width, height=height, T_world=T, dist=dist)
 
@@ -131,6 +135,41 @@ class CameraModel:
     @classmethod
     def load(cls, path: str | Path) -> "CameraModel":
         return cls.from_dict(read_json(path, CameraError), where=str(path))
+
+
+# A lens whose horizontal field of view lies outside these bounds is a typo in K, not a camera
+# (a 2 deg telephoto is 29 image widths of focal length, a 170 deg fisheye 0.04).
+MIN_FOV_DEG = 2.0
+MAX_FOV_DEG = 170.0
+
+
+def check_intrinsics(K: np.ndarray, width: int, height: int, where: str) -> None:
+    """Refuse a camera matrix that is not finite, not invertible or not a plausible lens.
+
+    ``K`` must have OpenCV's form ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with focal lengths
+    giving a field of view between MIN_FOV_DEG and MAX_FOV_DEG, a skew far below the focal
+    length, and the principal point on the image.
+    """
+    if not np.all(np.isfinite(K)):
+        raise CameraError(f"{where}: K has a non-finite entry: {K.tolist()}")
+    if not (K[1, 0] == 0 and K[2, 0] == 0 and K[2, 1] == 0 and K[2, 2] == 1):
+        raise CameraError(f"{where}: K must have the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    if fx <= 0 or fy <= 0:
+        raise CameraError(f"{where}: K must have positive focal lengths, got fx={fx}, fy={fy}")
+    lo = width / (2 * np.tan(np.radians(MAX_FOV_DEG) / 2))
+    hi = width / (2 * np.tan(np.radians(MIN_FOV_DEG) / 2))
+    for name, f in (("fx", fx), ("fy", fy)):
+        if not lo <= f <= hi:
+            raise CameraError(f"{where}: K's {name}={f:g} px is no lens for a {width} px wide image "
+                              f"(field of view {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} deg needs {lo:.1f}-{hi:.1f} px)")
+    if not 0.5 <= fx / fy <= 2.0:
+        raise CameraError(f"{where}: K's focal lengths fx={fx:g} and fy={fy:g} differ by more than a factor of 2")
+    if abs(K[0, 1]) > 0.1 * fx:
+        raise CameraError(f"{where}: K's skew {K[0, 1]:g} is implausibly large for fx={fx:g}")
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    if not (0 <= cx <= width and 0 <= cy <= height):
+        raise CameraError(f"{where}: K's principal point ({cx:g}, {cy:g}) lies outside the {width} x {height} image")
 
 
 def _matrix(value: object, shape: tuple[int, int], where: str, name: str) -> np.ndarray:

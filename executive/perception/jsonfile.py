@@ -7,17 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from handloop.executive.input_limits import parse_json, read_limited
+
 
 def read_json(path: str | Path, error: type[ValueError]) -> dict:
-    """A JSON file's content, or ``error`` naming the file (and line) that is missing or broken."""
-    try:
-        d = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise error(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise error(f"{path}: is a directory, not a file") from None
-    except json.JSONDecodeError as e:
-        raise error(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+    """A JSON file's content, or ``error`` naming the file (and line) that is missing, broken or
+    beyond the limits of :mod:`executive.limits`."""
+    d = parse_json(read_limited(path, "MAX_SMALL_JSON_BYTES", error), error, str(path))
     if not isinstance(d, dict):
         raise error(f"{path}: expected a JSON object at the top level")
     return d
@@ -38,6 +34,10 @@ def check_header(d: dict, fmt: str, version: int, error: type[ValueError], where
 
 def check_rigid(T: np.ndarray, error: type[ValueError], what: str) -> None:
     """Refuse a 4x4 transform whose rotation part is not a proper rotation."""
+    if not np.all(np.isfinite(T)):
+        raise error(f"{what} has a non-finite entry")
     R = T[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise error(f"{what}'s rotation is not a proper rotation matrix")
+    if not np.array_equal(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise error(f"{what}'s last row must be [0, 0, 0, 1], got {T[3].tolist()}")

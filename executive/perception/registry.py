@@ -67,8 +67,8 @@ class MarkerRegistry:
                 raise RegistryError(f"marker {m.id} is registered twice (on {seen[m.id]!r} and {m.container!r})")
             if m.container not in self.containers:
                 raise RegistryError(f"marker {m.id} belongs to unknown container {m.container!r}")
-            if m.size <= 0:
-                raise RegistryError(f"marker {m.id}: size must be positive, got {m.size}")
+            if not (np.isfinite(m.size) and m.size > 0):
+                raise RegistryError(f"marker {m.id}: size must be a positive finite number, got {m.size}")
             seen[m.id] = m.container
 
     @classmethod
@@ -103,11 +103,14 @@ class MarkerRegistry:
         check_header(d, FORMAT, VERSION, RegistryError, where)
         if d.get("dictionary", DICTIONARY) != DICTIONARY:
             raise RegistryError(f"{where}: dictionary must be {DICTIONARY!r}, got {d.get('dictionary')!r}")
+        for name in ("containers", "markers"):
+            if not isinstance(d.get(name, []), list):
+                raise RegistryError(f"{where}: {name} must be a list")
         containers: dict[str, str] = {}
         for i, c in enumerate(d.get("containers", [])):
             if not isinstance(c, dict) or "id" not in c:
                 raise RegistryError(f"{where}: containers[{i}] needs an 'id'")
-            if c.get("kind") not in KINDS:
+            if not isinstance(c.get("kind"), str) or c["kind"] not in KINDS:
                 raise RegistryError(f"{where}: containers[{i}].kind must be one of {KINDS}, got {c.get('kind')!r}")
             containers[str(c["id"])] = c["kind"]
         markers = []
@@ -118,7 +121,7 @@ class MarkerRegistry:
                 entry = MarkerEntry(int(m["id"]), cid, containers.get(cid, ""), float(m["size"]), T)
             except KeyError as e:
                 raise RegistryError(f"{where}: markers[{i}] is missing field {e.args[0]!r}") from None
-            except (TypeError, ValueError) as e:
+            except (TypeError, ValueError, OverflowError) as e:
                 raise RegistryError(f"{where}: markers[{i}]: {e}") from None
             if T.shape != (4, 4):
                 raise RegistryError(f"{where}: markers[{i}].T must be a 4x4 matrix, got shape {T.shape}")

@@ -13,10 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
+from handloop.executive.input_limits import MAX_INCLUDES, refusal
 from handloop.executive.trees.problems import Problem, TreeError
 from handloop.executive.trees.xmldoc import XElement, parse, read_bytes
-
-MAX_INCLUDES = 64
 
 
 @dataclass
@@ -47,12 +46,21 @@ def read_document(source: str | Path, main_tree: str | None = None) -> Document:
         root = parse(read_bytes(path), file)
         base = path.resolve().parent
     doc = Document(file=file, root=root)
-    if _read_root(doc, root, base, visited=set(), is_main=True):
+    chain = [] if base is None else [Path(source).resolve()]
+    if _read_root(doc, root, base, _Includes(set(chain), chain), is_main=True):
         _pick_main(doc, main_tree)
     return doc
 
 
-def _read_root(doc: Document, root: XElement, base: Path | None, visited: set[Path], is_main: bool) -> bool:
+@dataclass
+class _Includes:
+    """The files read so far (``visited``) and the chain of includes that leads to the current one."""
+
+    visited: set[Path]
+    chain: list[Path]
+
+
+def _read_root(doc: Document, root: XElement, base: Path | None, includes: _Includes, is_main: bool) -> bool:
     """Collect the trees, models and includes under ``root``; False if it is not a <root>."""
     if root.tag != "root":
         doc.problems.append(root.problem(f"the top element must be <root>, not <{root.tag}>"))
@@ -67,7 +75,7 @@ def _read_root(doc: Document, root: XElement, base: Path | None, visited: set[Pa
         elif child.tag == "TreeNodesModel":
             doc.models.append(child)
         elif child.tag == "include":
-            _include(doc, child, base, visited)
+            _include(doc, child, base, includes)
         else:
             doc.problems.append(child.problem(
                 f"unexpected element <{child.tag}> under <root> (expected BehaviorTree, TreeNodesModel or include)"
@@ -91,7 +99,7 @@ def _add_tree(doc: Document, element: XElement, single: bool) -> None:
     doc.trees[tree_id] = element
 
 
-def _include(doc: Document, element: XElement, base: Path | None, visited: set[Path]) -> None:
+def _include(doc: Document, element: XElement, base: Path | None, includes: _Includes) -> None:
     if element.get("ros_pkg") is not None:
         doc.problems.append(element.problem("<include ros_pkg=...> is not supported (no ROS here)"))
         return
@@ -109,12 +117,21 @@ def _include(doc: Document, element: XElement, base: Path | None, visited: set[P
         ))
         return
     target = (base / pure).resolve()
-    if target in visited:
-        return  # BT.CPP tolerates diamond includes; a cycle simply adds nothing new
-    if len(visited) >= MAX_INCLUDES:
-        doc.problems.append(element.problem(f"more than {MAX_INCLUDES} included files"))
+    if not target.is_relative_to(base):  # a symbolic link that points out of the folder
+        doc.problems.append(element.problem(
+            f"<include path={rel!r}>: leads to {target}, outside the including file's folder {base} (a symbolic link?)"
+        ))
         return
-    visited.add(target)
+    if target in includes.chain:
+        cycle = includes.chain[includes.chain.index(target):] + [target]
+        doc.problems.append(element.problem(f"include cycle: {' -> '.join(p.name for p in cycle)}"))
+        return
+    if target in includes.visited:
+        return  # BT.CPP tolerates diamond includes: the file's trees are there already
+    if len(includes.visited) - 1 >= MAX_INCLUDES:
+        doc.problems.append(element.problem(refusal(f"more than {MAX_INCLUDES} included files", "MAX_INCLUDES")))
+        return
+    includes.visited.add(target)
     try:
         included = parse(read_bytes(target), str(target))
     except TreeError as e:
@@ -122,7 +139,9 @@ def _include(doc: Document, element: XElement, base: Path | None, visited: set[P
         doc.problems.extend(element.problem(f"<include path={rel!r}>: {p.message}") if p.line == 0 else p
                             for p in e.problems)
         return
-    _read_root(doc, included, target.parent, visited, is_main=False)
+    includes.chain.append(target)
+    _read_root(doc, included, target.parent, includes, is_main=False)
+    includes.chain.pop()
 
 
 def _pick_main(doc: Document, main_tree: str | None) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
+from handloop.executive.input_limits import MAX_DRAWN_NODES, refusal
 from handloop.executive.trees.xml_loader import BuiltTree
 
 STATUS_MARK = {Status.SUCCESS: "✓", Status.FAILURE: "✕", Status.RUNNING: "*", Status.INVALID: "-"}
@@ -107,6 +108,10 @@ def draw(built: BuiltTree, out: str | Path) -> Path:
         return out
     if fmt not in ("svg", "png"):
         raise ValueError(f"cannot draw to {out.name!r}: use .svg, .png or .dot")
+    n = sum(1 for _ in built.root.iterate())
+    if n > MAX_DRAWN_NODES:  # matplotlib lays out text boxes one by one: minutes, and unreadable
+        raise ValueError(f"cannot draw {out.name!r}: {refusal(f'the tree has {n} nodes', 'MAX_DRAWN_NODES')}; "
+                         "draw it to .dot instead")
     from matplotlib.figure import Figure  # heavy import, only for drawings
 
     leaves = [0.0]

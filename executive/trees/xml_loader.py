@@ -28,6 +28,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Access, Status
 
+from handloop.executive.input_limits import MAX_TREE_NODES, refusal
 from handloop.executive.registry import NodeArgs, NodeModel, PortValue, Registry
 from handloop.executive.trees.builtins import SubTreeNode, halt
 from handloop.executive.trees.checks import check_document, node_type, port_attrs
@@ -223,6 +224,11 @@ def load_document(doc: Document, registry: Registry, context: Any = None, inputs
     if problems:
         raise TreeError(problems)
     assert doc.main_tree_id is not None
+    size = expanded_size(doc, doc.main_tree_id)
+    if size > MAX_TREE_NODES:
+        where = doc.trees[doc.main_tree_id]
+        raise TreeError([where.problem(refusal(f"BehaviorTree {doc.main_tree_id!r} expands to more than {MAX_TREE_NODES} "
+                                               "nodes once every SubTree is built", "MAX_TREE_NODES"))])
     ns = namespace if namespace is not None else f"/tree{next(_instances)}"
     client = py_trees.blackboard.Client(name=f"{doc.main_tree_id}@{Path(doc.file).name}")
     builder = _Builder(doc, registry, context, client)
@@ -234,6 +240,33 @@ def load_document(doc: Document, registry: Registry, context: Any = None, inputs
     for key, value in (inputs or {}).items():
         built.set(key, value)
     return built
+
+
+def expanded_size(doc: Document, tree_id: str, stop: int = MAX_TREE_NODES) -> int:
+    """How many behaviours tree ``tree_id`` builds, each SubTree expanded (counted up to ``stop + 1``).
+
+    A few SubTrees that each call the next ten times make a 1 KB file of 10**n nodes, so this
+    is counted on the document, per tree once, before anything is built. The document must be
+    checked (no SubTree recursion, every ID defined).
+    """
+    sizes: dict[str, int] = {}
+
+    def tree(tid: str) -> int:
+        if tid not in sizes:
+            sizes[tid] = node(doc.trees[tid].children[0]) if doc.trees[tid].children else 0
+        return sizes[tid]
+
+    def node(element: XElement) -> int:
+        if element.tag == "SubTree":
+            return 1 + tree(element.attrs["ID"])
+        total = 1
+        for child in element.children:
+            total += node(child)
+            if total > stop:
+                break
+        return min(total, stop + 1)
+
+    return tree(tree_id)
 
 
 def load_tree(source: str | Path, registry: Registry, context: Any = None, inputs: dict | None = None,

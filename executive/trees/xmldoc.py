@@ -18,10 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.parsers import expat
 
+from handloop.executive.input_limits import MAX_TREE_FILE_BYTES, MAX_XML_DEPTH, refusal
 from handloop.executive.trees.problems import Problem, TreeError
 
-MAX_BYTES = 1 << 20
-MAX_DEPTH = 256
+MAX_BYTES = MAX_TREE_FILE_BYTES
+MAX_DEPTH = MAX_XML_DEPTH
 
 
 @dataclass
@@ -60,14 +61,14 @@ def read_bytes(path: Path) -> bytes:
     except OSError as e:
         raise TreeError([Problem(name, 0, f"cannot read file: {e.strerror or e}")]) from None
     if size > MAX_BYTES:
-        raise TreeError([Problem(name, 0, f"file is {size} bytes; tree files are limited to {MAX_BYTES} bytes")])
+        raise TreeError([Problem(name, 0, refusal(f"file is {size} bytes", "MAX_TREE_FILE_BYTES"))])
     try:
         with path.open("rb") as f:
             data = f.read(MAX_BYTES + 1)
     except OSError as e:
         raise TreeError([Problem(name, 0, f"cannot read file: {e.strerror or e}")]) from None
     if len(data) > MAX_BYTES:
-        raise TreeError([Problem(name, 0, f"file is larger than {MAX_BYTES} bytes")])
+        raise TreeError([Problem(name, 0, refusal(f"file is larger than {MAX_BYTES} bytes", "MAX_TREE_FILE_BYTES"))])
     return data
 
 
@@ -76,7 +77,7 @@ def parse(data: bytes | str, file: str) -> XElement:
     if isinstance(data, str):
         data = data.encode("utf-8")
     if len(data) > MAX_BYTES:
-        raise TreeError([Problem(file, 0, f"XML text is larger than {MAX_BYTES} bytes")])
+        raise TreeError([Problem(file, 0, refusal(f"XML text of {len(data)} bytes", "MAX_TREE_FILE_BYTES"))])
 
     parser = expat.ParserCreate()
     parser.ordered_attributes = True
@@ -88,7 +89,7 @@ def parse(data: bytes | str, file: str) -> XElement:
     def start(tag: str, attr_list: list[str]) -> None:
         line = parser.CurrentLineNumber
         if len(stack) >= MAX_DEPTH:
-            raise _Refused(line, f"elements nested deeper than {MAX_DEPTH} levels")
+            raise _Refused(line, refusal(f"elements nested deeper than {MAX_DEPTH} levels", "MAX_XML_DEPTH"))
         attrs = dict(zip(attr_list[0::2], attr_list[1::2]))
         element = XElement(tag, attrs, file, line)
         (stack[-1].children if stack else roots).append(element)
