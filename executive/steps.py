@@ -78,6 +78,8 @@ class StepNode(py_trees.behaviour.Behaviour):
         if missing:
             return self._fail(f"port {', '.join(missing)} not set")
         world = self.ctx.world
+        if world.fault is not None:
+            return self._fail(world.fault)
         try:
             unmet = first_unmet(rule.A, world, roles)
         except KeyError as e:
@@ -130,6 +132,10 @@ class StepNode(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         if self._failure:
+            return Status.FAILURE
+        if self.ctx.world.fault is not None:  # the robot or a sensor reports nonsense: stop at once
+            self.ctx.robot.stop()
+            self._fail(self.ctx.world.fault)
             return Status.FAILURE
         if self._index < len(self._items):
             status = self.ctx.robot.status()

@@ -28,6 +28,7 @@ LID_CLOSED = np.radians(4.0)  # a lid within this of its seat counts as closed
 GRASP_TOLERANCE = 0.006  # m: gripper width within this of the block's width means "holding"
 NEAR_TCP = 0.03  # m: a block centre this close to the TCP is between the fingers
 INSIDE_MARGIN = 0.01  # m: how far outside a container's inner space still counts as inside
+MAX_GRIPPER_WIDTH = 0.2  # m: no parallel gripper of an arm this size opens wider; more is a sensor fault
 
 
 @dataclass
@@ -46,6 +47,34 @@ class Observation:
     lid_angles: dict[str, float] = field(default_factory=dict)
     blocks: dict[str, np.ndarray] = field(default_factory=dict)
     finger_contacts: dict[str, int] | None = None
+
+    def problem(self) -> str | None:
+        """Why this observation must not be believed (a non-finite or impossible value), or None.
+
+        A robot or sensor that reports NaN is broken; planning from its numbers would send NaN
+        to the motors, so the world refuses the whole observation (:attr:`WorldState.fault`).
+        """
+        checks: list[tuple[str, object, tuple[int, ...] | None]] = [
+            ("time", self.time, ()), ("joint positions", self.q, None), ("gripper width", self.gripper_width, ()),
+            ("TCP pose", self.T_world_tcp, (4, 4)),
+            *((f"pose of {k}", v, (4, 4)) for k, v in self.containers.items()),
+            *((f"lid angle of {k}", v, ()) for k, v in self.lid_angles.items()),
+            *((f"pose of {k}", v, (4, 4)) for k, v in self.blocks.items()),
+        ]
+        for name, value, shape in checks:
+            try:
+                a = np.asarray(value, float)
+            except (TypeError, ValueError):
+                return f"{name} is not numeric"
+            if (shape is not None and a.shape != shape) or (shape is None and a.ndim != 1):
+                return f"{name} has shape {a.shape}"
+            bad = np.flatnonzero(~np.isfinite(a))
+            if len(bad):
+                at = f"[{bad[0]}]" if a.ndim == 1 else (f"{list(map(int, np.unravel_index(bad[0], a.shape)))}" if a.ndim else "")
+                return f"{name}{at} is {a.flat[bad[0]]}"
+        if not 0.0 <= float(self.gripper_width) <= MAX_GRIPPER_WIDTH:
+            return f"gripper width {float(self.gripper_width)} m is outside [0, {MAX_GRIPPER_WIDTH}] m"
+        return None
 
 
 @dataclass(frozen=True)
@@ -116,11 +145,20 @@ class WorldState:
             self.blocks[b.id] = BlockState(b.id, b.size, T, observed=False)
         self.robot = RobotState(np.zeros(7) if q0 is None else np.asarray(q0, float), 0.08, np.eye(4))
         self._contacts: dict[str, int] | None = None
+        self.fault: str | None = None  # why the last observation was refused, if it was
         self._derive()
 
     # --- refresh --------------------------------------------------------------------
     def update(self, obs: Observation) -> None:
-        """Take in one observation and re-derive every fact from it."""
+        """Take in one observation and re-derive every fact from it.
+
+        An observation with a non-finite or impossible value is not taken in: the world keeps
+        the last good one and :attr:`fault` says what was wrong (a running step fails on it).
+        """
+        self.fault = obs.problem()
+        if self.fault is not None:
+            self.fault = f"observation at t={obs.time}: {self.fault}"
+            return
         self.time = obs.time
         r = self.robot
         r.q, r.gripper_width, r.T_world_tcp = np.asarray(obs.q, float), float(obs.gripper_width), obs.T_world_tcp

@@ -276,6 +276,14 @@ class SimRobot:
         q = self.joint_positions()
         lo, hi = self.index.arm_range[:, 0], self.index.arm_range[:, 1]
         name = trajectory.name or "trajectory"
+        # A real driver refuses NaN: every comparison below is False for it, so it would pass them.
+        for what, values in (("time", trajectory.t), ("position", trajectory.q), ("velocity", trajectory.dq),
+                             ("acceleration", trajectory.ddq)):
+            bad = np.argwhere(~np.isfinite(values))
+            if len(bad):
+                i = int(bad[0][0])
+                where = f" of {panda.ARM_JOINTS[int(bad[0][1])]}" if values.ndim == 2 else ""
+                raise RobotError(f"{name}: sample {i} has a non-finite {what}{where} ({values[tuple(bad[0])]}); refused")
         err = np.abs(trajectory.q[0] - q)
         if err.max() > START_TOLERANCE:
             j = int(np.argmax(err))
