@@ -21,6 +21,7 @@ from .demonstration import Demonstration, GripperEvent
 from .dmp import PositionDMP, QuaternionDMP
 from .rules import TASK_STEP, MotionPrimitive, Part, Provenance, LearnedSegment, Skill, TimelineStep
 from .segmentation import RuleSpan, Segmentation, SegmentationError, segment
+from .shape import smooth_motion
 
 BASIS_PER_SECOND = 12.0
 """Kernels per second of motion to start with: features of ~0.15 s (a human's quickest turns)."""
@@ -33,7 +34,9 @@ FIT_METHOD = "trajectory"
 start at rest into the fit (skills.dmp.FIT_METHODS)."""
 
 REFINEMENTS = 3
-"""How often the kernel count may be doubled while a motion's reproduction misses the tolerance."""
+"""How often the kernel count may be doubled while a motion's reproduction misses the tolerance
+(measured against the motion's shape, :mod:`skills.shape`: quick stops deserve kernels, tremor
+has been filtered out before)."""
 
 USEFUL_GAIN = 0.7
 """A doubling is kept only if it cuts the error to this fraction or less."""
@@ -70,11 +73,14 @@ def _errors(pr: np.ndarray, qr: np.ndarray, p: np.ndarray, q: np.ndarray) -> tup
 def fit_motion(name: str, t: np.ndarray, p: np.ndarray, q: np.ndarray) -> MotionPrimitive:
     """Fit a position and a quaternion DMP to one sub-segment (times from 0, poses in its frame).
 
+    What is fitted is the motion's shape, :func:`skills.shape.smooth_motion` of the samples
+    (low-passed at :data:`skills.shape.CUTOFF_HZ`): the tremor above the cut-off is not learned.
     The kernel count starts at :data:`BASIS_PER_SECOND` and is doubled (at most
-    :data:`REFINEMENTS` times) while the reproduction misses :data:`TOLERANCE_MM` /
-    :data:`TOLERANCE_DEG` and doubling still helps: a hand tremor is not worth following, a quick
-    stop of the teacher's hand is.
+    :data:`REFINEMENTS` times) while the reproduction misses the shape by more than
+    :data:`TOLERANCE_MM` / :data:`TOLERANCE_DEG` and doubling still helps (a quick stop of the
+    teacher's hand). The recorded errors are against the shape.
     """
+    p, q = smooth_motion(t, p, q)
     duration = float(t[-1] - t[0])
     limit = min(MAX_BASIS, max(8, len(t) // 2))
     n = int(min(limit, max(8, math.ceil(duration * BASIS_PER_SECOND) + 3)))

@@ -44,6 +44,13 @@ EDGE_REST_S = 0.25
 MIN_SAMPLES = 4
 """Fewest samples a motion can be learned from."""
 
+FINGERS_DONE_M = 0.001
+"""The fingers have closed (opened) once the measured opening is this close to where the event
+left them: the grasp's width, the release's opening."""
+
+FINGERS_MAX_S = 3.0
+"""Longest a gripper action is taken to last (the recorder's gripper timeout)."""
+
 Source = Literal["mark", "event", "auto"]
 
 
@@ -51,31 +58,43 @@ class SegmentationError(ValueError):
     """A demonstration that cannot be cut into its task's rules (message says which rule and why)."""
 
 
+@dataclass(frozen=True)
+class EventSpan:
+    """A gripper event in the samples: pressed at ``index``, the fingers done at ``done``."""
+
+    index: int
+    done: int
+    event: GripperEvent
+
+
 @dataclass
 class RuleSpan:
     """One rule's share of the demonstration: samples ``start``..``end`` (inclusive, shared with
-    the neighbours) and the gripper events in it with their sample indices."""
+    the neighbours) and the gripper events in it."""
 
     step: str
     frame: Frame
     start: int
     end: int
-    events: list[tuple[int, GripperEvent]] = field(default_factory=list)
+    events: list[EventSpan] = field(default_factory=list)
 
     def pieces(self) -> list[Union[tuple[int, int], GripperEvent]]:
         """Sub-segments ``(first, last)`` sample ranges and gripper events, in order.
 
         A rule that begins with an event (pickup with the grasp, leave with the release) begins
-        with that event; ranges of fewer than :data:`MIN_SAMPLES` samples between events (the robot
-        stands while the gripper acts) are dropped.
+        with that event. The motion before an event ends at the button press; the one after it
+        starts when the fingers have closed (opened): while they move the robot stands (in
+        reproduction the gripper action waits for them), and what the hand did meanwhile, a
+        tremor's dip included, must not be replayed with the block already held (or let go).
+        Ranges of fewer than :data:`MIN_SAMPLES` samples between events are dropped.
         """
         out: list[Union[tuple[int, int], GripperEvent]] = []
         cursor = self.start
-        for index, event in self.events:
-            if index - cursor + 1 >= MIN_SAMPLES:
-                out.append((cursor, index))
-            out.append(event)
-            cursor = max(cursor, index)
+        for e in self.events:
+            if e.index - cursor + 1 >= MIN_SAMPLES:
+                out.append((cursor, e.index))
+            out.append(e.event)
+            cursor = max(cursor, min(e.done, self.end))
         if self.end - cursor + 1 >= MIN_SAMPLES:
             out.append((cursor, self.end))
         return out
@@ -190,6 +209,19 @@ def _near(demo: Demonstration, i: int) -> Literal["source", "sink"]:
     d_src = np.linalg.norm(p - demo.T_world_source[:3, 3])
     d_snk = np.linalg.norm(p - demo.T_world_sink[:3, 3])
     return "source" if d_src <= d_snk else "sink"
+
+
+def fingers_done(demo: Demonstration, index: int, event: GripperEvent) -> int:
+    """The sample at which the fingers have finished the gripper action pressed at ``index``.
+
+    The first sample from the press on whose measured opening is within
+    :data:`FINGERS_DONE_M` of where the event left the fingers (and before the next event and
+    :data:`FINGERS_MAX_S`); the press itself when the recording shows no finger motion.
+    """
+    later = [demo.index_at(e.t) for e in demo.events if e.t > event.t]
+    stop = min([len(demo.t) - 1, demo.index_at(event.t + FINGERS_MAX_S)] + [i for i in later if i > index])
+    near = np.flatnonzero(np.abs(demo.gripper_width[index : stop + 1] - event.width) <= FINGERS_DONE_M)
+    return index + int(near[0]) if len(near) else index
 
 
 def _classify_events(demo: Demonstration) -> _Events:
@@ -395,7 +427,7 @@ def segment(demo: Demonstration, auto: bool = False) -> Segmentation:
     for k, b in enumerate(chosen):
         stop = end if k + 1 == len(chosen) else chosen[k + 1].index
         inside = [
-            (i, e) for i, e in zip(ev.index, ev.events)
+            EventSpan(i, fingers_done(demo, i, e), e) for i, e in zip(ev.index, ev.events)
             if b.index <= i < stop or (k + 1 == len(chosen) and i == stop)
         ]
         span = RuleSpan(b.step, STEP_FRAME[b.step], b.index, stop, inside)

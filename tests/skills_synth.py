@@ -148,10 +148,11 @@ def _plan(kind: str, T_source: np.ndarray, T_sink: np.ndarray) -> _Scene:
 
 def make_demo(kind: str = "crate_to_crate", T_source: np.ndarray | None = None,
               T_sink: np.ndarray | None = None, rate: float = 100.0, tremor_mm: float = 0.0,
-              uneven: float = 0.0, marks: bool = True, mark_delay: float = 0.05, seed: int = 0) -> Demonstration:
+              uneven: float = 0.0, marks: bool = True, mark_delay: float = 0.05, seed: int = 0,
+              tremor_hz: tuple[float, float] = (7.0, 11.0)) -> Demonstration:
     """A demonstration of ``kind`` at the given container poses (defaults: the teaching layout).
 
-    ``tremor_mm`` adds a hand tremor (7-11 Hz) of that amplitude; ``uneven`` (0..0.4) warps each
+    ``tremor_mm`` adds a hand tremor (``tremor_hz``, default 7-11 Hz) of that amplitude; ``uneven`` (0..0.4) warps each
     leg's timing so the speed profile is lopsided; ``mark_delay`` is how long before a motion's
     onset the teacher presses the rule's button.
     """
@@ -198,7 +199,7 @@ def make_demo(kind: str = "crate_to_crate", T_source: np.ndarray | None = None,
     Q = matrix_to_quat(R)
     if tremor_mm > 0:
         for _ in range(3):
-            f = rng.uniform(7, 11)
+            f = rng.uniform(*tremor_hz)
             P += tremor_mm / 1000.0 / np.sqrt(3) * np.sin(2 * np.pi * f * ts[:, None] + rng.uniform(0, 6.3, 3))
     Q = continuous_quats(Q)  # matrix_to_quat keeps w >= 0, which flips sign near w = 0
     width = np.full(len(ts), OPEN)

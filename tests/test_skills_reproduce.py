@@ -12,6 +12,7 @@ from handloop.skills.learn import learn
 from handloop.skills.library import SkillLibrary
 from handloop.skills.reproduce import LibraryProvider
 from handloop.skills.unsegmented import UnsegmentedProvider
+from handloop.skills.shape import smooth_motion
 
 
 def _close(A: np.ndarray, B: np.ndarray, mm: float = 1.0, deg: float = 0.5) -> bool:
@@ -99,7 +100,8 @@ def test_in_the_taught_frames_the_demonstration_is_reproduced(taught):
         parts = provider.parts("1", span.step, frames, demo.tcp()[span.start])
         path = next(p for p in parts if isinstance(p, CartesianPath))
         first = span.pieces()[0] if isinstance(span.pieces()[0], tuple) else span.pieces()[1]
-        recorded = demo.position[first[0] : first[1] + 1]
+        sl = slice(first[0], first[1] + 1)
+        recorded, _ = smooth_motion(demo.t[sl], demo.position[sl], demo.quaternion[sl])  # the shape that was learned
         assert len(path.T) == len(recorded)
         assert np.linalg.norm(path.T[:, :3, 3] - recorded, axis=1).max() < 1e-3, span.step
 
