@@ -19,6 +19,7 @@ import numpy as np
 from py_trees.common import Status
 
 from handloop.executive.context import Context, StepPlanner, StepRecord
+from handloop.executive.feasibility import check_tree
 from handloop.executive.log import TransitionLog
 from handloop.executive.loop import TickLoop
 from handloop.executive.registry import Registry
@@ -46,6 +47,7 @@ class TaskReport:
     wall_s: float = 0.0
     joint_travel_rad: float = 0.0  # summed joint motion of the arm over the run (0: nothing moved)
     log: str | None = None
+    feasibility: dict | None = None  # the whole-task check before motion (executive.feasibility)
     records: list[StepRecord] = field(default_factory=list, repr=False)  # the steps with exact times
 
     def as_dict(self) -> dict:
@@ -119,6 +121,14 @@ def run_task(
             world.set_located(cid, False)
     ctx.refresh()
     built = load_tree(tree, registry or default_registry(), ctx, inputs=dict(inputs))
+    # Every rule planned before the first moves; with the camera the containers are located by the
+    # tree's Observe node, so only the steps' own checks remain.
+    feasible = check_tree(built.root, ctx, inputs) if containers_known else None
+    if feasible is not None and not feasible.ok:
+        built.release()
+        return TaskReport(task=Path(tree).stem, success=False, steps=[], plan_ms=round(feasible.ms, 2), duration_s=0.0,
+                          reasons=[feasible.reason], tree_status="NOT_STARTED", wall_s=round(time.perf_counter() - wall0, 2),
+                          feasibility=feasible.as_dict())
     log = TransitionLog(log_path)
     travel = [0.0, robot.joint_positions()]
 
@@ -152,4 +162,5 @@ def run_task(
         reasons=reasons, tree_status=result.status.name, ticks=result.ticks, overruns=result.overruns,
         wall_s=round(time.perf_counter() - wall0, 2), joint_travel_rad=round(travel[0], 4),
         log=str(log_path) if log_path else None, records=list(ctx.records),
+        feasibility=feasible.as_dict() if feasible is not None else None,
     )

@@ -40,9 +40,8 @@ def test_a_source_out_of_reach_is_reported_and_nothing_moves(provider):
     scene = scene_for(TASK, source_pose=(0.98, -0.55, 0.0))
     r = reproduce(TASK, scene, provider, SKILL)
     assert not r.success
-    approach = r.steps[0]
-    assert approach["name"] == "approach" and approach["status"] == "FAILURE"
-    assert "approach: not planned" in approach["reason"] and "unreachable" in approach["reason"]
+    assert r.steps == [] and r.tree_status == "NOT_STARTED"  # refused by the whole-task check
+    assert "rule approach cannot be planned" in r.reasons[0] and "unreachable" in r.reasons[0]
     assert r.joint_travel_rad < 1e-3  # no motion was sent
     assert r.collisions == []
 
@@ -53,10 +52,9 @@ def test_a_wall_in_the_path_is_caught_before_the_robot_moves_into_it(provider):
     scene.containers.append(ContainerSpec("wall", "crate", (0.55, 0.0, 0.0), inner=(0.06, 0.25, 0.45), tab=0.0))
     r = reproduce(TASK, scene, provider, SKILL)
     assert not r.success
-    failed = [s for s in r.steps if s["status"] == "FAILURE"]
-    assert failed, r.steps
-    assert f"{failed[0]['name']}: not planned" in failed[0]["reason"]
-    assert "collision between panda_" in failed[0]["reason"] and " and wall/" in failed[0]["reason"]
+    assert r.steps == [] and r.joint_travel_rad == 0.0  # refused by the whole-task check
+    assert "cannot be planned" in r.reasons[0]
+    assert "collision between panda_" in r.reasons[0] and " and wall/" in r.reasons[0]
     assert r.collisions == []  # the robot never touched it
 
 

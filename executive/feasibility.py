@@ -1,0 +1,153 @@
+"""Whole-task feasibility: plan every rule of a task, chained, before the first one moves.
+
+A step plans only its own rule when it starts, so a task whose sixth rule cannot be planned would
+stop half-way: the block already moved, a lid left open. :func:`check_task` plans all rules in
+the order the tree runs them, each from the planned end state of the one before (joint state,
+held object, finger opening, lid angles), against the same planner and the same segments the
+steps will use. A task is started only when every rule plans; otherwise the report names the
+first rule that does not, and why.
+
+What is chained is what the planner models: after a grasp the block rides with the TCP, after a
+release it stays where the TCP put it, and after a rule that opens or closes a lid (pre_/post_
+source or sink) the lid stands where the handle was let go. What the physics will do differently
+(a slipping grasp, a block settling) is still checked by each step's end state B when it runs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handloop.executive.motion.allowed import allowed_contacts
+from handloop.executive.motion.collision import PlanningScene
+from handloop.executive.motion.planner import PlanningError, TrajectoryPlanner
+from handloop.executive.rules import Roles
+from handloop.executive.scene import ContainerSpec
+from handloop.executive.segment import CartesianPath, Frames, GripperAction, NoSegment, SegmentProvider
+from handloop.executive.world import WorldState
+
+LID_STEPS = {"pre_source": "source", "post_source": "source", "pre_sink": "sink", "post_sink": "sink"}
+LID_SEARCH = np.radians(np.arange(0.0, 180.5, 0.5))  # lid angles tried when placing a let-go lid
+
+
+@dataclass
+class RuleCheck:
+    """How one rule planned in the chain."""
+
+    step: str
+    ok: bool
+    plan_ms: float
+    reason: str = ""
+    repair: str = ""  # what a repair changed to make the rule plan ("" when planned as taught)
+
+
+@dataclass
+class Feasibility:
+    """The verdict over a task's rules: ``ok`` when every rule planned from the one before."""
+
+    rules: list[RuleCheck] = field(default_factory=list)
+    ms: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok for r in self.rules)
+
+    @property
+    def failed(self) -> RuleCheck | None:
+        return next((r for r in self.rules if not r.ok), None)
+
+    @property
+    def reason(self) -> str:
+        f = self.failed
+        if f is None:
+            return ""
+        planned = [r.step for r in self.rules if r.ok]
+        before = f" (planned before it: {', '.join(planned)})" if planned else ""
+        return f"task not feasible, nothing moved: rule {f.step} cannot be planned{before}: {f.reason}"
+
+    def as_dict(self) -> dict:
+        return {"ok": self.ok, "ms": round(self.ms, 2), "reason": self.reason,
+                "rules": [{"step": r.step, "ok": r.ok, "plan_ms": round(r.plan_ms, 2), "reason": r.reason,
+                           "repair": r.repair} for r in self.rules]}
+
+
+def tree_steps(root) -> list[str]:
+    """The steps of a built tree's step nodes, in the order a first pass ticks them."""
+    from handloop.executive.steps import StepNode
+
+    # py_trees yields parents after their children, but leaves keep their left-to-right order.
+    return [n.step for n in root.iterate() if isinstance(n, StepNode)]
+
+
+def check_tree(root, ctx, inputs) -> Feasibility | None:
+    """:func:`check_task` over a built tree's steps, with the run's context and blackboard inputs.
+
+    None when the context's planner is not the motion pipeline (a test double plans nothing to chain).
+    """
+    planner = getattr(ctx.planner, "planner", None)
+    if not isinstance(planner, TrajectoryPlanner):
+        return None
+    roles = Roles(inputs.get("source"), inputs.get("sink"), inputs.get("object"))
+    return check_task(tree_steps(root), ctx.world, ctx.segments, planner, roles, str(inputs.get("skill", "")))
+
+
+def check_task(steps: list[str], world: WorldState, segments: SegmentProvider, planner: TrajectoryPlanner, roles: Roles,
+               skill: str) -> Feasibility:
+    """Plan ``steps`` in order from the world as observed now, each from the planned end of the last."""
+    from handloop.executive.planning import planning_scene
+
+    t0 = time.perf_counter()
+    frames = Frames(_pose(world, roles.source), _pose(world, roles.sink))
+    q = np.asarray(world.robot.q, float).copy()
+    scene = planning_scene(world)
+    lids = {cid: c.lid_angle for cid, c in world.containers.items() if c.lid_angle is not None}
+    out = Feasibility()
+    for step in steps:
+        t = time.perf_counter()
+        try:
+            parts = segments.parts(skill, step, frames, planner.panda.fk(q))
+            plan = planner.plan(step, parts, q, scene, allowed_contacts(step, roles.source or "", roles.sink or "", roles.object))
+        except (PlanningError, NoSegment) as e:
+            out.rules.append(RuleCheck(step, False, (time.perf_counter() - t) * 1e3, str(e)))
+            break
+        out.rules.append(RuleCheck(step, True, (time.perf_counter() - t) * 1e3, repair=getattr(plan, "repair", "")))
+        q, scene = plan.q_end, plan.scene
+        cid = getattr(roles, LID_STEPS.get(step, ""), None) if step in LID_STEPS else None
+        c = world.containers.get(cid) if cid else None
+        if c is not None and c.spec.has_lid:
+            lids[c.id] = lid_let_go(c.spec, c.T_world, _release_tcp(parts, planner.panda.fk(q)))
+            scene = with_lid(scene, world, c.id, lids[c.id])
+    out.ms = (time.perf_counter() - t0) * 1e3
+    return out
+
+
+def _pose(world: WorldState, cid: str | None) -> np.ndarray:
+    c = world.containers.get(cid) if cid else None
+    return c.T_world if c is not None else np.eye(4)
+
+
+def _release_tcp(parts: list, fallback: np.ndarray) -> np.ndarray:
+    """The wanted TCP pose where the rule's last release lets the handle go (``fallback`` if none)."""
+    at = fallback
+    for before, part in zip(parts, parts[1:]):
+        if isinstance(part, GripperAction) and part.kind in ("release", "open") and isinstance(before, CartesianPath):
+            at = before.T[-1]
+    return at
+
+
+def lid_let_go(c: ContainerSpec, T_world_container: np.ndarray, T_world_tcp: np.ndarray) -> float:
+    """The lid angle (rad) of box ``c`` standing at ``T_world_container`` whose handle is nearest the TCP that let it go."""
+    handle = next(p for p in c.lid_parts() if p.name.endswith("/handle"))
+    T = T_world_container @ c.T_hinge
+    d = [np.linalg.norm((T @ c.T_hinge_lid(a) @ handle.T)[:3, 3] - T_world_tcp[:3, 3]) for a in LID_SEARCH]
+    return float(LID_SEARCH[int(np.argmin(d))])
+
+
+def with_lid(scene: PlanningScene, world: WorldState, cid: str, angle: float) -> PlanningScene:
+    """``scene`` with container ``cid``'s lid and handle at ``angle``, on the container where it was observed."""
+    prefix = f"{cid}/"
+    mine = [p for p in world.scene.lid_parts_world({cid: angle}, world.container_poses()) if p.name.startswith(prefix)]
+    names = {p.name for p in mine}
+    return PlanningScene([o for o in scene.obstacles if o.name not in names] + mine, scene.held, scene.finger_opening)
