@@ -20,6 +20,8 @@ from typing import Any, Iterable
 import numpy as np
 import platformdirs
 
+from handloop.executive.input_limits import parse_json
+
 from .demonstration import DemonstrationError, TaskDescription
 from .rules import Provenance, LearnedSegment, Skill, SkillError, TaskKey, TimelineStep, Variant, part_from_dict, part_to_dict, pi_group
 
@@ -27,8 +29,8 @@ SCHEMA_VERSION = 1
 ENV_LIBRARY = "HANDLOOP_LIBRARY"
 
 _SCHEMA = """
-CREATE TABLE schema_version (version INTEGER NOT NULL);
-CREATE TABLE skills (
+CREATE TABLE IF NOT EXISTS schema_version (version INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS skills (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     task_kind TEXT NOT NULL,
     source_kind TEXT NOT NULL,
@@ -47,7 +49,7 @@ CREATE TABLE skills (
     segmentation TEXT NOT NULL,
     UNIQUE (task_kind, source_kind, sink_kind, object, variant)
 );
-CREATE TABLE rules (
+CREATE TABLE IF NOT EXISTS rules (
     skill_id INTEGER NOT NULL REFERENCES skills(id) ON DELETE CASCADE,
     seq INTEGER NOT NULL,
     step TEXT NOT NULL,
@@ -57,7 +59,7 @@ CREATE TABLE rules (
     t_end REAL NOT NULL,
     PRIMARY KEY (skill_id, step)
 );
-CREATE TABLE parts (
+CREATE TABLE IF NOT EXISTS parts (
     skill_id INTEGER NOT NULL,
     step TEXT NOT NULL,
     seq INTEGER NOT NULL,
@@ -122,26 +124,44 @@ class SkillLibrary:
     # ------------------------------------------------------------ schema
 
     def _check_schema(self) -> None:
-        try:
-            tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-        except sqlite3.DatabaseError as e:
-            raise LibraryError(f"{self.path}: not an SQLite skill library ({e})") from None
+        with self._reading("not an SQLite skill library"):
+            tables = self._tables()
         if not tables:
             self._create()
-            return
+            with self._reading("not an SQLite skill library"):
+                tables = self._tables()
         if "schema_version" not in tables:
             raise LibraryError(f"{self.path}: not a handloop skill library (no schema_version table)")
-        row = self._db.execute("SELECT version FROM schema_version").fetchone()
-        if row is None or row[0] != SCHEMA_VERSION:
-            found = None if row is None else row[0]
+        with self._reading("not a handloop skill library"):
+            rows = self._db.execute("SELECT version FROM schema_version").fetchall()
+        found = rows[0][0] if len(rows) == 1 else None
+        if found != SCHEMA_VERSION:
             raise LibraryError(f"{self.path}: skill library schema version {found}, this handloop reads version {SCHEMA_VERSION}")
+        with self._reading("not a handloop skill library"):
+            for table, columns in _COLUMNS.items():
+                have = {r[1] for r in self._db.execute(f"PRAGMA table_info({table})")}
+                missing = [c for c in columns if c not in have]
+                if missing:
+                    what = f"no table {table!r}" if not have else f"table {table!r} lacks column {missing[0]!r}"
+                    raise LibraryError(f"{self.path}: not a handloop skill library of version {SCHEMA_VERSION} ({what})")
+
+    def _tables(self) -> set[str]:
+        return {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
 
     def _create(self) -> None:
+        # Several processes may find the same new file empty at once: the first to hold the
+        # write lock creates the schema, the others then find it there (IF NOT EXISTS) and
+        # must not add a second version row.
         with self._transaction():
+            if "schema_version" in self._tables():
+                return
             # executescript would commit on its own; run the statements inside our transaction.
             for statement in filter(str.strip, _SCHEMA.split(";")):
                 self._db.execute(statement)
             self._db.execute("INSERT INTO schema_version (version) VALUES (?)", (SCHEMA_VERSION,))
+
+    def _reading(self, what: str = "cannot read the skill library") -> _Reading:
+        return _Reading(self.path, what)
 
     def _transaction(self) -> _Transaction:
         return _Transaction(self._db, self.path)
@@ -212,6 +232,10 @@ class SkillLibrary:
     # ------------------------------------------------------------ reads
 
     def summaries(self) -> list[SkillSummary]:
+        with self._reading():
+            return self._summaries()
+
+    def _summaries(self) -> list[SkillSummary]:
         rows = self._db.execute(
             "SELECT id, task_kind, source_kind, sink_kind, object, variant, learned_at, demo_path, segmentation"
             " FROM skills ORDER BY id"
@@ -225,6 +249,10 @@ class SkillLibrary:
         ]
 
     def get(self, skill_id: int) -> Skill:
+        with self._reading():
+            return self._get(skill_id)
+
+    def _get(self, skill_id: int) -> Skill:
         row = self._db.execute(
             "SELECT id, variant, task, T_world_source, T_world_sink, start_pose, goal_pose, timeline,"
             " demo_path, demo_sha256, learned_at, segmentation FROM skills WHERE id = ?", (skill_id,)
@@ -236,10 +264,11 @@ class SkillLibrary:
     def lookup(self, task_kind: str, source_kind: str, sink_kind: str, object: str,
                variant: Variant = "segmented") -> Skill:
         """The skill for a task description, or :class:`NoSkill` ("teach-in needed")."""
-        row = self._db.execute(
-            "SELECT id FROM skills WHERE task_kind = ? AND source_kind = ? AND sink_kind = ? AND object = ?"
-            " AND variant = ?", (task_kind, source_kind, sink_kind, object, variant),
-        ).fetchone()
+        with self._reading():
+            row = self._db.execute(
+                "SELECT id FROM skills WHERE task_kind = ? AND source_kind = ? AND sink_kind = ? AND object = ?"
+                " AND variant = ?", (task_kind, source_kind, sink_kind, object, variant),
+            ).fetchone()
         if row is None:
             what = TaskKey(task_kind, source_kind, sink_kind, object).describe()
             extra = "" if variant == "segmented" else f" ({variant})"
@@ -251,35 +280,57 @@ class SkillLibrary:
 
     def _skill(self, row: tuple[Any, ...]) -> Skill:
         sid = int(row[0])
+        where = f"{self.path}: skill {sid}"
         try:
             rules = []
             for step, frame, t_start, t_end in self._db.execute(
                 "SELECT step, frame, t_start, t_end FROM rules WHERE skill_id = ? ORDER BY seq", (sid,)
             ).fetchall():
                 parts = [
-                    part_from_dict({kind: json.loads(params)})
+                    part_from_dict({kind: _object(_json(params, f"{step} part"), f"{step} part")})
                     for kind, params in self._db.execute(
                         "SELECT kind, params FROM parts WHERE skill_id = ? AND step = ? ORDER BY seq", (sid, step)
                     )
                 ]
-                rules.append(LearnedSegment(step, frame, parts, float(t_start), float(t_end)))
+                rules.append(LearnedSegment(step, frame, parts, _finite(t_start, f"rule {step} t_start"),
+                                  _finite(t_end, f"rule {step} t_end")))
+            timeline = _json(row[7], "timeline")
+            if not isinstance(timeline, list):
+                raise SkillError("timeline is not a list")
             return Skill(
-                task=TaskDescription.from_dict(json.loads(row[2])),
+                task=TaskDescription.from_dict(_json(row[2], "task")),
                 variant=row[1],
                 rules=rules,
-                T_world_source=np.asarray(json.loads(row[3]), float),
-                T_world_sink=np.asarray(json.loads(row[4]), float),
-                start_pose=np.asarray(json.loads(row[5]), float),
-                goal_pose=np.asarray(json.loads(row[6]), float),
-                timeline=[TimelineStep.from_dict(s) for s in json.loads(row[7])],
-                provenance=Provenance(row[8], row[9], row[10], row[11]),
+                T_world_source=_pose(_json(row[3], "T_world_source"), "T_world_source"),
+                T_world_sink=_pose(_json(row[4], "T_world_sink"), "T_world_sink"),
+                start_pose=_pose(_json(row[5], "start_pose"), "start_pose"),
+                goal_pose=_pose(_json(row[6], "goal_pose"), "goal_pose"),
+                timeline=[TimelineStep.from_dict(_object(s, f"timeline[{i}]")) for i, s in enumerate(timeline)],
+                provenance=Provenance(*(_text(v, n) for v, n in zip(row[8:12], _PROVENANCE))),
                 id=sid,
             )
-        except (SkillError, DemonstrationError, ValueError, KeyError, TypeError) as e:
-            raise LibraryError(f"{self.path}: skill {sid} is malformed: {e}") from None
+        # The rows are data from a file: any shape error in them is a malformed skill, not a bug.
+        except (SkillError, DemonstrationError, ValueError, KeyError, TypeError, IndexError, AttributeError,
+                OverflowError) as e:
+            raise LibraryError(f"{where} is malformed: {e}") from None
 
     def skills(self, ids: Iterable[int] | None = None) -> list[Skill]:
         return [self.get(i) for i in (ids if ids is not None else [s.id for s in self.summaries()])]
+
+
+class _Reading:
+    """Turns any SQLite error while reading (a corrupt page, a foreign schema) into LibraryError."""
+
+    def __init__(self, path: Path, what: str) -> None:
+        self._path = path
+        self._what = what
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: object) -> None:
+        if isinstance(exc, sqlite3.Error):
+            raise LibraryError(f"{self._path}: {self._what} ({exc})") from None
 
 
 class _Transaction:
@@ -292,7 +343,7 @@ class _Transaction:
     def __enter__(self) -> None:
         try:
             self._db.execute("BEGIN IMMEDIATE")
-        except sqlite3.OperationalError as e:
+        except sqlite3.Error as e:
             raise LibraryError(f"{self._path}: cannot write ({e})") from None
 
     def __exit__(self, exc_type: type | None, exc: BaseException | None, tb: object) -> None:
@@ -300,13 +351,69 @@ class _Transaction:
             try:
                 self._db.execute("COMMIT")
             except sqlite3.Error as e:
-                self._db.execute("ROLLBACK")
+                self._rollback()
                 raise LibraryError(f"{self._path}: write failed ({e})") from None
         else:
-            self._db.execute("ROLLBACK")
+            self._rollback()
             if isinstance(exc, sqlite3.Error):
                 raise LibraryError(f"{self._path}: write failed ({exc})") from exc
 
+    def _rollback(self) -> None:
+        # A failed COMMIT may already have rolled back (SQLite does so on some errors); then
+        # there is nothing to undo, and the error that matters is the one being reported.
+        if self._db.in_transaction:
+            try:
+                self._db.execute("ROLLBACK")
+            except sqlite3.Error:
+                pass
+
+
+_PROVENANCE = ("demo_path", "demo_sha256", "learned_at", "segmentation")
+
+# The columns this version reads, per table (a library of another schema lacks some).
+_COLUMNS = {
+    "skills": ("id", "task_kind", "source_kind", "sink_kind", "object", "variant", "task", "T_world_source",
+               "T_world_sink", "start_pose", "goal_pose", "timeline", "demo_path", "demo_sha256",
+               "learned_at", "segmentation"),
+    "rules": ("skill_id", "seq", "step", "frame", "pi_group", "t_start", "t_end"),
+    "parts": ("skill_id", "step", "seq", "kind", "name", "params"),
+}
+
 
 def _js(v: Any) -> str:
-    return json.dumps(v, separators=(",", ":"))
+    try:
+        return json.dumps(v, separators=(",", ":"), allow_nan=False)
+    except ValueError:  # NaN or infinity: a skill that could only drive the robot astray
+        raise SkillError("refusing to store a skill with a non-finite number") from None
+
+
+def _json(value: Any, column: str) -> Any:
+    """A JSON column's value; anything but finite JSON text within the limits is malformed."""
+    if not isinstance(value, str):
+        raise SkillError(f"{column} is {type(value).__name__}, not JSON text")
+    return parse_json(value, SkillError, column, finite=True)
+
+
+def _object(value: Any, name: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise SkillError(f"{name} is a JSON {type(value).__name__}, not an object")
+    return value
+
+
+def _finite(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise SkillError(f"{name} is {value!r}, not a finite number")
+    return float(value)
+
+
+def _pose(value: Any, name: str) -> np.ndarray:
+    T = np.asarray(value, float)
+    if T.shape != (4, 4):
+        raise SkillError(f"{name} has shape {T.shape}, expected (4, 4)")
+    return T
+
+
+def _text(value: Any, name: str) -> str:
+    if not isinstance(value, str):
+        raise SkillError(f"{name} is {type(value).__name__}, not text")
+    return value
