@@ -68,7 +68,22 @@ class Context:
     segments: SegmentProvider | None = None
     records: list[StepRecord] = field(default_factory=list)
     services: dict[str, Any] = field(default_factory=dict)  # optional extras: perception, teach-in, library
+    stop_errors: list[str] = field(default_factory=list)  # every error the robot's stop() raised
 
     def refresh(self) -> None:
         """Re-derive the world state from a fresh observation."""
         self.world.update(self.observe())
+
+    def stop_robot(self) -> str:
+        """Stop the robot now; an error while stopping is recorded and returned as text, not raised.
+
+        Whoever stops the robot is already ending something (a failed step, a halt, the loop) and
+        must still end it with a consistent record.
+        """
+        try:
+            self.robot.stop()
+        except Exception as e:
+            error = f"stopping the robot failed: {type(e).__name__}: {e}"
+            self.stop_errors.append(error)
+            return error
+        return ""

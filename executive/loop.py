@@ -4,7 +4,9 @@ The loop runs at a fixed rate on the robot's clock (:class:`executive.robot.Cloc
 waiting advances the physics, so a run is reproducible and as fast as the machine allows; on a
 real robot it is wall time. It stops when the root returns SUCCESS or FAILURE, on a timeout, or
 on cancel; a cancel halts the running nodes (which stop the robot) and keeps observing until the
-arm is at rest, so the world state left behind is consistent with the robot.
+arm is at rest, so the world state left behind is consistent with the robot. An error while
+stopping (the robot's ``stop()`` raising) is recorded in the result, the step record and the
+log, and the loop still ends.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class LoopResult:
     max_tick_ms: float
     cancelled: bool = False
     timed_out: bool = False
+    stop_error: str = ""  # what went wrong while the loop stopped the robot, if anything
 
 
 class TickLoop:
@@ -64,13 +67,16 @@ class TickLoop:
         ticks = overruns = 0
         max_tick = 0.0
         status = Status.INVALID
+        first_stop_error = len(self.ctx.stop_errors)  # the steps' own, from failing or halting
         while True:
             if self._cancel or (cancel is not None and cancel()):
-                self._halt("cancelled")
-                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, cancelled=True)
+                stop_error = self._halt("cancelled", first_stop_error)
+                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, cancelled=True,
+                                  stop_error=stop_error)
             if timeout_s is not None and clock.now() - t0 >= timeout_s:
-                self._halt("timed out")
-                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, timed_out=True)
+                stop_error = self._halt("timed out", first_stop_error)
+                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3, timed_out=True,
+                                  stop_error=stop_error)
             deadline = t0 + (ticks + 1) * self.period
             w0 = time.perf_counter()
             try:
@@ -78,7 +84,7 @@ class TickLoop:
                 self.root.tick_once()
             except BaseException:
                 # Whatever broke (a bug, Ctrl-C), the robot must not keep moving on its own.
-                self._halt("aborted by an error")
+                self._halt("aborted by an error", first_stop_error)
                 raise
             status = self.root.status
             if self.log is not None:
@@ -90,18 +96,36 @@ class TickLoop:
             if self.on_tick is not None:
                 self.on_tick(ticks)
             if status in (Status.SUCCESS, Status.FAILURE):
-                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3)
+                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3,
+                                  stop_error="; ".join(self.ctx.stop_errors[first_stop_error:]))
             clock.sleep_until(deadline)
 
-    def _halt(self, note: str, settle_s: float = 2.0) -> None:
-        """Halt every running node (each stops the robot) and wait until the arm is at rest."""
-        self.root.stop(Status.INVALID)
-        if self.ctx.robot.status().arm is Action.RUNNING:  # e.g. an error struck between steps
-            self.ctx.robot.stop()
-        clock = self.ctx.clock
-        t_end = clock.now() + settle_s
-        while self.ctx.robot.status().arm is Action.RUNNING and clock.now() < t_end:
-            clock.sleep_until(clock.now() + self.period)
-        self.ctx.refresh()
+    def _halt(self, note: str, first_stop_error: int = 0, settle_s: float = 2.0) -> str:
+        """Halt every running node (each stops the robot) and wait until the arm is at rest.
+
+        Never raises: what went wrong while stopping, since ``ctx.stop_errors[first_stop_error]``,
+        is returned (and logged), so the caller still ends with a consistent record.
+        """
+        errors: list[str] = []
+        robot, clock = self.ctx.robot, self.ctx.clock
+        try:
+            self.root.stop(Status.INVALID)
+        except Exception as e:
+            errors.append(f"halting the tree failed: {type(e).__name__}: {e}")
+        try:
+            if robot.status().arm is Action.RUNNING:  # e.g. an error struck between steps
+                self.ctx.stop_robot()
+            t_end = clock.now() + settle_s
+            while robot.status().arm is Action.RUNNING and clock.now() < t_end:
+                clock.sleep_until(clock.now() + self.period)
+        except Exception as e:
+            errors.append(f"waiting for the robot to stop failed: {type(e).__name__}: {e}")
+        try:
+            self.ctx.refresh()
+        except Exception as e:
+            errors.append(f"observing after the stop failed: {type(e).__name__}: {e}")
+        errors = self.ctx.stop_errors[first_stop_error:] + errors
+        stop_error = "; ".join(dict.fromkeys(errors))
         if self.log is not None:
-            self.log.record(self.root, clock.now(), self.ctx.world, note=note)
+            self.log.record(self.root, clock.now(), self.ctx.world, note=f"{note}; {stop_error}" if stop_error else note)
+        return stop_error

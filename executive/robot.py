@@ -2,7 +2,8 @@
 
 The MuJoCo sim (``sim.robot``), the zenoh bridge client and the kinematic stand-in used by unit
 tests all implement :class:`Robot`, so the executive cannot tell them apart. Commands return at
-once; progress is read with :meth:`Robot.status`, which the step nodes poll once per tick.
+once with a command id; progress is read with :meth:`Robot.status`, which the step nodes poll
+once per tick and which names the command each state is about.
 
 Time is the robot's: :class:`Clock` says what time it is and lets the tick loop wait. On a real
 robot that is the wall clock; in the sim, waiting steps the physics (lock-step simulation).
@@ -132,6 +133,18 @@ class JointTrajectory:
         return f"JointTrajectory(name={self.name!r}, duration={self._duration:.3f} s, {state})"
 
 
+CommandId = int
+"""Names one command a robot received: unique over the robot's lifetime (arm and gripper share
+one count), never 0. The robot hands it out when it accepts the command, and its status names the
+command each state is about, so a step cannot mistake a previous command's status for its own
+(the zenoh bridge carries the same id on the wire)."""
+
+NO_COMMAND: CommandId = 0
+
+GRIPPER_SPEED = 0.1
+"""m/s of finger width: how fast ``gripper_move`` moves by default (the Franka hand's top speed)."""
+
+
 class Action(enum.Enum):
     """State of the arm's or the gripper's current command."""
 
@@ -143,12 +156,29 @@ class Action(enum.Enum):
 
 @dataclass
 class RobotStatus:
-    """What the robot reports each tick."""
+    """What the robot reports each tick.
+
+    ``arm`` is the state of arm command ``arm_command``, ``gripper`` that of gripper command
+    ``gripper_command`` (:data:`NO_COMMAND` before the first one).
+    """
 
     arm: Action = Action.IDLE
     gripper: Action = Action.IDLE
     message: str = ""  # why the last command failed, e.g. "tracking error 12 mm at joint 4"
     tracking_error: float = 0.0  # max joint error of the running trajectory (rad)
+    arm_command: CommandId = NO_COMMAND
+    gripper_command: CommandId = NO_COMMAND
+
+    def of(self, command: CommandId) -> Action | None:
+        """The state of ``command``, or None when this status is about other commands (a previous
+        one still reported, or this one not yet taken up)."""
+        if command == NO_COMMAND:
+            return None
+        if command == self.arm_command:
+            return self.arm
+        if command == self.gripper_command:
+            return self.gripper
+        return None
 
 
 class Robot(Protocol):
@@ -161,19 +191,27 @@ class Robot(Protocol):
     def gripper_width(self) -> float:
         """Distance between the fingers (m)."""
 
-    def execute(self, trajectory: JointTrajectory) -> None:
-        """Start following ``trajectory``; its first sample must match the current state."""
+    def execute(self, trajectory: JointTrajectory) -> CommandId:
+        """Start following ``trajectory``; its first sample must match the current state.
 
-    def gripper_move(self, width: float, speed: float = 0.1) -> None:
-        """Open or close the fingers to ``width`` (m) without force control."""
+        Returns the id the status will name this command by; raises :class:`RobotError` when the
+        command is refused (nothing moves then).
+        """
 
-    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> None:
-        """Close on an object of ``width``; succeeds if the fingers stop within ``epsilon`` of it."""
+    def gripper_move(self, width: float, speed: float = GRIPPER_SPEED) -> CommandId:
+        """Open or close the fingers to ``width`` (m) without force control; returns the command id."""
+
+    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> CommandId:
+        """Close on an object of ``width``; succeeds if the fingers stop within ``epsilon`` of it.
+
+        Returns the command id.
+        """
 
     def stop(self) -> None:
         """Decelerate the arm to rest now (halts, cancels); the running command fails."""
 
-    def status(self) -> RobotStatus: ...
+    def status(self) -> RobotStatus:
+        """The latest state of the arm's and the gripper's commands, each naming its command id."""
 
 
 class Clock(Protocol):

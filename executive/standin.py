@@ -8,12 +8,13 @@ object (or closes fully and fails, as a Franka gripper does on an empty grasp).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot import Action, CommandId, JointTrajectory, RobotError, RobotStatus
 
 GRIPPER_MAX = 0.08
 
@@ -40,6 +41,7 @@ class KinematicRobot:
         self._grip_target: float | None = None
         self._grip_grasp: tuple[float, float] | None = None  # (width, epsilon)
         self._status = RobotStatus()
+        self._command_ids = itertools.count(1)
         self.sent: list[JointTrajectory] = []  # every trajectory ever accepted, for tests
         self.stops = 0
 
@@ -56,20 +58,27 @@ class KinematicRobot:
     def tcp_pose(self) -> np.ndarray:
         return self.fk(self.q)
 
-    def execute(self, trajectory: JointTrajectory) -> None:
+    def execute(self, trajectory: JointTrajectory) -> CommandId:
         if np.max(np.abs(trajectory.q[0] - self.q)) > 1e-3:
             raise RobotError(f"trajectory {trajectory.name!r} starts {np.max(np.abs(trajectory.q[0] - self.q)):.4f} rad away from the current joints")
         self._traj, self._t_start = trajectory, self.time
         self.sent.append(trajectory)
         self._status.arm, self._status.message = Action.RUNNING, ""
+        self._status.arm_command = next(self._command_ids)
+        return self._status.arm_command
 
-    def gripper_move(self, width: float, speed: float = 0.1) -> None:
+    def gripper_move(self, width: float, speed: float = 0.1) -> CommandId:
         self._grip_target, self._grip_grasp = float(np.clip(width, 0.0, GRIPPER_MAX)), None
-        self._status.gripper = Action.RUNNING
+        return self._gripper_started()
 
-    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> None:
+    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> CommandId:
         self._grip_target, self._grip_grasp = 0.0, (width, epsilon)
+        return self._gripper_started()
+
+    def _gripper_started(self) -> CommandId:
         self._status.gripper = Action.RUNNING
+        self._status.gripper_command = next(self._command_ids)
+        return self._status.gripper_command
 
     def stop(self) -> None:
         self.stops += 1
@@ -79,7 +88,8 @@ class KinematicRobot:
             self._status.arm, self._status.message = Action.FAILED, "stopped"
 
     def status(self) -> RobotStatus:
-        return RobotStatus(self._status.arm, self._status.gripper, self._status.message)
+        st = self._status
+        return RobotStatus(st.arm, st.gripper, st.message, 0.0, st.arm_command, st.gripper_command)
 
     # --- time ------------------------------------------------------------------------------
     def advance(self, t: float) -> None:

@@ -7,10 +7,14 @@ A step node runs one rule ``pi = A --sigma--> B`` of the rule table (:data:`exec
 2. it asks the skill library for the rule's parts in the world frame (DMP rollouts mapped into
    the current source/sink frames) and the planner for a checked joint plan; a planning failure
    (unreachable, collision, limits) fails the node before anything moves;
-3. it sends the plan's trajectories and gripper actions one by one, RUNNING meanwhile;
+3. it sends the plan's trajectories and gripper actions one by one, RUNNING meanwhile; each is
+   done only when the robot's status of that very command (the id the robot gave it) says so,
+   and each has a watchdog from its planned duration (:mod:`executive.watchdog`);
 4. when the robot reports the last one done, it checks B, again from observations.
 
-Halting a running step (a reactive parent, a timeout, a cancel) stops the robot.
+A step that fails after it sent a command (the robot refused or failed it, its watchdog fired,
+B does not hold) stops the robot, and so does halting a running step (a reactive parent, a
+timeout, a cancel). An error while stopping is added to the step's record, never raised.
 """
 
 from __future__ import annotations
@@ -23,9 +27,10 @@ from py_trees.common import Status
 
 from handloop.executive.context import Context, StepRecord
 from handloop.executive.registry import NodeArgs, NodeModel, Port
-from handloop.executive.robot import Action, JointTrajectory
+from handloop.executive.robot import NO_COMMAND, Action, JointTrajectory
 from handloop.executive.rules import RULES, Roles, Rule, first_unmet
 from handloop.executive.segment import Frames, GripperAction, NoSegment
+from handloop.executive.watchdog import SentPart, time_limit
 
 
 class StepNode(py_trees.behaviour.Behaviour):
@@ -51,6 +56,7 @@ class StepNode(py_trees.behaviour.Behaviour):
         self.ctx: Context = args.context
         self._items: list[JointTrajectory | GripperAction] = []
         self._index = 0
+        self._sent: SentPart | None = None  # the part in flight (the last one sent)
         self._failure: str | None = None
         self._t_start = 0.0
         self._plan_ms = 0.0
@@ -69,7 +75,7 @@ class StepNode(py_trees.behaviour.Behaviour):
 
     # --- py_trees life cycle -------------------------------------------------------------
     def initialise(self) -> None:
-        self._items, self._index, self._failure = [], 0, None
+        self._items, self._index, self._failure, self._sent = [], 0, None, None
         self._t_start = self.ctx.clock.now()
         self._plan_ms = 0.0
         rule = self.rule
@@ -114,21 +120,29 @@ class StepNode(py_trees.behaviour.Behaviour):
         return c.T_world if c is not None else np.eye(4)
 
     def _send(self) -> bool:
-        """Send the current item; a robot that refuses it fails the step."""
+        """Send the current item; a robot that refuses it, or gives it no command id, fails the step."""
         item = self._items[self._index]
         robot = self.ctx.robot
+        width = self.ctx.world.robot.gripper_width
+        t_sent = self.ctx.clock.now()
+        # Counted as sent before the robot answers: a refusal may have set something in motion.
+        self._sent = SentPart(item.name or _describe(item), NO_COMMAND, t_sent, time_limit(item, width))
         try:
             if isinstance(item, JointTrajectory):
-                robot.execute(item)
+                command = robot.execute(item)
             elif item.kind == "grasp":
-                robot.gripper_grasp(item.width, item.force)
+                command = robot.gripper_grasp(item.width, item.force)
             else:
-                robot.gripper_move(item.width)
+                command = robot.gripper_move(item.width)
         except Exception as e:
-            robot.stop()
             self._fail(f"{_describe(item)} refused by the robot: {e}")
             return False
+        if isinstance(command, bool) or not isinstance(command, int) or command == NO_COMMAND:
+            self._fail(f"{_describe(item)}: the robot returned no command id (got {command!r}), so its status cannot be told apart")
+            return False
+        self._sent = SentPart(self._sent.name, command, t_sent, self._sent.limit_s)
         return True
+
 
     def update(self) -> Status:
         if self._failure:
@@ -139,12 +153,16 @@ class StepNode(py_trees.behaviour.Behaviour):
             return Status.FAILURE
         if self._index < len(self._items):
             status = self.ctx.robot.status()
-            item = self._items[self._index]
-            state = status.arm if isinstance(item, JointTrajectory) else status.gripper
+            item, sent = self._items[self._index], self._sent
+            assert sent is not None  # initialise sent the first item, each success sends the next
+            state = sent.state(status)
             if state is Action.FAILED:
                 self._fail(f"{_describe(item)} failed: {status.message or 'robot reported failure'}")
                 return Status.FAILURE
-            if state is not Action.SUCCEEDED:  # running, or not yet taken up by the robot
+            if state is not Action.SUCCEEDED:  # running, or a status still about another command
+                if sent.overdue(self.ctx.clock.now()):
+                    self._fail(sent.overdue_message())
+                    return Status.FAILURE
                 return Status.RUNNING
             self._index += 1
             if self._index < len(self._items):
@@ -162,14 +180,19 @@ class StepNode(py_trees.behaviour.Behaviour):
 
     def terminate(self, new_status: Status) -> None:
         halted = new_status == Status.INVALID and self.status == Status.RUNNING
+        if not (new_status in (Status.SUCCESS, Status.FAILURE) or halted):
+            return
+        stop_error = ""
+        if halted or (new_status == Status.FAILURE and self._sent is not None):
+            stop_error = self.ctx.stop_robot()
         if halted:
-            self.ctx.robot.stop()
-            self.feedback_message = f"{self.step}: halted, robot stopped"
-        if new_status in (Status.SUCCESS, Status.FAILURE) or halted:
-            final = "HALTED" if halted else new_status.name
-            self.ctx.records.append(StepRecord(self.step, self.name, final, self._t_start, self.ctx.clock.now(),
-                                               "" if final == "SUCCESS" else (self._failure or self.feedback_message),
-                                               self._plan_ms))
+            self.feedback_message = f"{self.step}: halted, {stop_error or 'robot stopped'}"
+        elif stop_error:
+            self._fail(f"{(self._failure or self.feedback_message).removeprefix(self.step + ': ')}; {stop_error}")
+        final = "HALTED" if halted else new_status.name
+        reason = "" if final == "SUCCESS" else (self.feedback_message if halted else self._failure or self.feedback_message)
+        self.ctx.records.append(StepRecord(self.step, self.name, final, self._t_start, self.ctx.clock.now(),
+                                           reason, self._plan_ms))
 
 
 def _describe(item: JointTrajectory | GripperAction) -> str:

@@ -24,6 +24,7 @@ the tree is still reported by :meth:`SimRobot.take_contacts`.
 from __future__ import annotations
 
 import enum
+import itertools
 from dataclasses import dataclass
 
 import mujoco
@@ -32,7 +33,7 @@ import numpy as np
 from handloop.executive import geometry as g
 from handloop.executive.motion.limits import DQ_MAX
 from handloop.executive.motion.timing import TimingError, stop_trajectory
-from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot import NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
 from handloop.executive.scene import Scene
 from handloop.sim import panda
 from handloop.sim.builder import ModelIndex, build_model
@@ -176,6 +177,7 @@ class SimRobot:
         self._acc = np.zeros(model.nv)
         self._tau = np.zeros(model.nv)
         self._kin_time = -1.0
+        self._command_ids = itertools.count(1)  # never reset: an id names one command for good
         self._reset_commands()
 
     @classmethod
@@ -218,6 +220,7 @@ class SimRobot:
         self._stream_dq = np.zeros(7)
         self._stream_t = -1.0
         self._arm = Action.IDLE
+        self._arm_command = self._gripper_command = NO_COMMAND
         self._message = ""
         self._max_error = 0.0
         self._error = 0.0
@@ -244,7 +247,8 @@ class SimRobot:
         return float(self.data.qpos[self.index.finger_qpos].sum())
 
     def status(self) -> RobotStatus:
-        return RobotStatus(self._arm, self._gripper, self._message, self._max_error)
+        return RobotStatus(self._arm, self._gripper, self._message, self._max_error,
+                           self._arm_command, self._gripper_command)
 
     @property
     def tracking_error(self) -> float:
@@ -272,7 +276,7 @@ class SimRobot:
         return np.vstack([jp, jr])[:, self.index.arm_dof]
 
     # --- arm commands --------------------------------------------------------------------
-    def execute(self, trajectory: JointTrajectory) -> None:
+    def execute(self, trajectory: JointTrajectory) -> CommandId:
         q = self.joint_positions()
         lo, hi = self.index.arm_range[:, 0], self.index.arm_range[:, 1]
         name = trajectory.name or "trajectory"
@@ -299,6 +303,8 @@ class SimRobot:
         self._traj, self._traj_t0, self._samples = trajectory, self.time, _Samples(trajectory)
         self._mode = _Mode.TRAJECTORY
         self._arm, self._message, self._max_error = Action.RUNNING, "", 0.0
+        self._arm_command = next(self._command_ids)
+        return self._arm_command
 
     def stop(self) -> None:
         """Brake to rest along a smooth profile; a running trajectory fails with "stopped"."""
@@ -331,8 +337,9 @@ class SimRobot:
                 dq = (1 - STREAM_VELOCITY_FILTER) * self._stream_dq + STREAM_VELOCITY_FILTER * fd
             else:
                 dq = np.zeros(7)
-        if self._mode != _Mode.STREAM:
+        if self._mode != _Mode.STREAM:  # streaming is one arm command, from its first target to hold()
             self._arm, self._message, self._max_error = Action.RUNNING, "", 0.0
+            self._arm_command = next(self._command_ids)
         self._stream_q, self._stream_dq, self._stream_t = q.copy(), np.asarray(dq, float).copy(), t
         self._mode = _Mode.STREAM
 
@@ -345,15 +352,17 @@ class SimRobot:
             self._arm = Action.SUCCEEDED
 
     # --- gripper commands ----------------------------------------------------------------
-    def gripper_move(self, width: float, speed: float = 0.1) -> None:
+    def gripper_move(self, width: float, speed: float = 0.1) -> CommandId:
         self._gripper_mode = "move"
         self._gripper_goal = float(np.clip(width, 0.0, panda.MAX_WIDTH))
         self._gripper_speed = max(float(speed), 1e-3)
         self._gripper_force = GRIPPER_MOVE_FORCE
         self._w_ref = self.gripper_width()
         self._gripper, self._still_steps = Action.RUNNING, 0
+        self._gripper_command = next(self._command_ids)
+        return self._gripper_command
 
-    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> None:
+    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> CommandId:
         self._gripper_mode = "grasp"
         self._gripper_goal = 0.0
         self._gripper_speed = GRIPPER_GRASP_SPEED
@@ -361,6 +370,8 @@ class SimRobot:
         self._grasp_width, self._grasp_epsilon = float(width), float(epsilon)
         self._w_ref = self.gripper_width()
         self._gripper, self._still_steps = Action.RUNNING, 0
+        self._gripper_command = next(self._command_ids)
+        return self._gripper_command
 
     # --- physics -------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
