@@ -147,8 +147,7 @@ class StepNode(py_trees.behaviour.Behaviour):
     def update(self) -> Status:
         if self._failure:
             return Status.FAILURE
-        if self.ctx.world.fault is not None:  # the robot or a sensor reports nonsense: stop at once
-            self.ctx.robot.stop()
+        if self.ctx.world.fault is not None:  # the robot or a sensor reports nonsense: fail (and stop) at once
             self._fail(self.ctx.world.fault)
             return Status.FAILURE
         if self._index < len(self._items):

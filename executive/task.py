@@ -154,6 +154,8 @@ def run_task(
         why = (f"timed out after {timeout_s:.0f} s" if result.timed_out
                else failed[-1].reason if failed else result.status.name)
         reasons.append(f"tree ended {result.status.name}: {why}")
+    if result.stop_error and result.stop_error not in " ".join(reasons):
+        reasons.append(result.stop_error)
     return TaskReport(
         task=Path(tree).stem, success=result.status == Status.SUCCESS,
         steps=[r.as_dict() for r in ctx.records],
