@@ -1,0 +1,266 @@
+"""The generalization study: random placements x teacher styles x methods, each run judged by physics.
+
+For every task kind and teacher style the task is demonstrated once (configuration 1) and learned;
+then each of ``n`` random placements (:mod:`sim.placements`) is first classed reachable or not by
+the method-independent check, and every reachable one is reproduced with each method:
+
+- ``segmented``: the 5+5 rules, each in its source, sink or world frame (the paper's approach);
+- ``frameless``: the same rules with frames that follow the containers' positions but not their
+  turns (:mod:`skills.frameless`);
+- ``unsegmented``: the paper's baseline, one DMP pair over the whole task (:mod:`skills.unsegmented`).
+
+A run is a pure function of its inputs (the sim runs in lock-step and the planner draws nothing at
+random), and every placement has its own seed, so a study gives the same rows for a seed whatever
+``jobs`` is: workers only change the order in which rows arrive, and rows are sorted afterwards.
+"""
+
+from __future__ import annotations
+
+import inspect
+import multiprocessing
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
+
+if TYPE_CHECKING:
+    from handloop.sim.placements import Placement
+
+
+METHODS: tuple[str, ...] = ("segmented", "frameless", "unsegmented")
+DEFAULT_STYLES: tuple[str, ...] = ("scripted",)
+
+
+@dataclass
+class Row:
+    """One line of the study's CSV: one run (or one placement classed unreachable, not run)."""
+
+    task: str
+    style: str
+    seed: int
+    placement: int
+    source_x: float
+    source_y: float
+    source_yaw: float
+    sink_x: float
+    sink_y: float
+    sink_yaw: float
+    method: str
+    reachable: bool
+    success: bool | None  # None: not run (unreachable)
+    cause: str  # "" on success; else where and why it failed (see :func:`cause_of`)
+    repair: str  # what a repair changed to make a rule plan ("" if nothing)
+    duration_s: float  # simulated time of the run
+    plan_ms: float  # planning time summed over the run's steps
+    wall_s: float
+    reason: str  # the first reason in full
+
+    @property
+    def key(self) -> tuple:
+        return (self.task, self.style, self.placement, METHODS.index(self.method) if self.method in METHODS else 9)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run to do: a placement of a task, reproduced with one method of a style's skill."""
+
+    task: str
+    style: str
+    seed: int
+    placement: "Placement"
+    method: str
+
+
+# --- teaching ---------------------------------------------------------------------------
+def teach_style(task: str, style: str, seed: int) -> dict[str, dict]:
+    """Demonstrate ``task`` in ``style``, learn it; the segmented skill and its baseline as dicts."""
+    from handloop.sim.teacher import teach
+    from handloop.skills.learn import learn_file
+
+    kwargs = {}
+    if style != "scripted":
+        if "style" not in inspect.signature(teach).parameters:
+            raise ValueError(f"teacher style {style!r} is not available (this teacher knows only 'scripted')")
+        kwargs["style"] = style
+    with tempfile.TemporaryDirectory() as tmp:
+        demo = Path(tmp) / f"{task}.{style}.demo.json"
+        teach(task, config=1, seed=seed, out=demo, **kwargs)
+        learned = learn_file(demo)
+    return {"segmented": learned.skill.to_dict(), "unsegmented": learned.baseline.to_dict()}
+
+
+def _teach_job(args: tuple[str, str, int]) -> tuple[tuple[str, str], dict | str]:
+    task, style, seed = args
+    try:
+        return (task, style), teach_style(task, style, seed)
+    except Exception as e:  # a style that cannot teach a task is reported, the rest of the study runs
+        return (task, style), f"{type(e).__name__}: {e}"
+
+
+# --- one run ----------------------------------------------------------------------------
+_SKILLS: dict[tuple[str, str], dict] = {}
+
+
+def _init_worker(skills: dict[tuple[str, str], dict]) -> None:
+    _SKILLS.clear()
+    _SKILLS.update(skills)
+
+
+def _provider(method: str, skill: dict):
+    from handloop.skills.frameless import FramelessProvider
+    from handloop.skills.reproduce import LibraryProvider
+    from handloop.skills.rules import Skill
+    from handloop.skills.unsegmented import UnsegmentedProvider
+
+    cls = {"segmented": LibraryProvider, "frameless": FramelessProvider, "unsegmented": UnsegmentedProvider}[method]
+    sk = Skill.from_dict(skill["unsegmented" if method == "unsegmented" else "segmented"])
+    return cls(skills=[sk]), str(sk.key)
+
+
+def run_job(job: Job) -> Row:
+    """Reproduce one job in a fresh sim and judge it."""
+    from handloop.sim.placements import scene_of
+    from handloop.sim.session import reproduce
+
+    skill = _SKILLS[(job.task, job.style)]
+    provider, ref = _provider(job.method, skill)
+    r = reproduce(job.task, scene_of(job.task, job.placement), provider, ref)
+    repairs = [x["repair"] for x in (r.feasibility or {}).get("rules", []) if x.get("repair")]
+    return _row(job, True, r.success, "" if r.success else cause_of(r), "; ".join(repairs),
+                r.duration_s, r.plan_ms, r.wall_s, "" if r.success else (r.reasons[0] if r.reasons else ""))
+
+
+def _row(job: Job, reach: bool, success: bool | None, cause: str, repair: str, duration: float, plan_ms: float,
+         wall: float, reason: str) -> Row:
+    p = job.placement
+    return Row(job.task, job.style, job.seed, p.index, *p.source, *p.sink, job.method, reach, success, cause, repair,
+               duration, plan_ms, wall, reason)
+
+
+def cause_of(report) -> str:
+    """Where and why a run failed, short enough to count: ``refused:<rule>:<kind>``, ``<step>:<kind>``, ``judge:<what>``."""
+    reason = report.reasons[0] if report.reasons else ""
+    if report.tree_status == "NOT_STARTED":
+        rule = reason.split("rule ", 1)[-1].split(" ", 1)[0]
+        return f"refused:{rule}:{_kind(reason)}"
+    failed = [s for s in report.steps if s["status"] in ("FAILURE", "HALTED")]
+    if failed:
+        s = failed[-1]
+        why = s["reason"]
+        kind = _kind(why) if "not planned" in why else "end state" if "end state" in why else "robot" if "failed" in why else "other"
+        return f"{s['name']}:{kind}"
+    if "timed out" in reason:
+        return "timeout"
+    return "judge:" + _judged(report.reasons)
+
+
+def _kind(reason: str) -> str:
+    for kind in ("unreachable", "collision", "limits"):
+        if kind in reason:
+            return kind
+    return "limits" if ("jump" in reason or "exceeds the bound" in reason) else "other"
+
+
+def _judged(reasons: list[str]) -> str:
+    text = " ".join(reasons)
+    for word, kind in (("contact", "collision"), ("touch", "collision"), ("not inside", "not in sink"),
+                       ("lid", "lid open"), ("gripper not empty", "still held")):
+        if word in text:
+            return kind
+    return "other"
+
+
+# --- the study ------------------------------------------------------------------------
+def jobs_of(tasks: Iterable[str], n: int, seed: int, styles: Iterable[str], methods: Iterable[str]) -> Iterator[Job]:
+    """Every run of a study, placement by placement."""
+    from handloop.sim.placements import draw
+
+    for task in tasks:
+        for style in styles:
+            for i in range(n):
+                p = draw(task, seed, i)
+                for m in methods:
+                    yield Job(task, style, seed, p, m)
+
+
+def _map(fn, items: list, jobs: int, initargs: tuple = (), initializer=None, tick: Callable[[], None] = lambda: None):
+    """``fn`` over ``items`` in ``jobs`` worker processes (in this process when 1), results in any order."""
+    if jobs <= 1:
+        if initializer is not None:
+            initializer(*initargs)
+        for x in items:
+            yield fn(x)
+            tick()
+        return
+    ctx = multiprocessing.get_context("spawn")  # MuJoCo and pinocchio state is not shared across fork
+    with ctx.Pool(jobs, initializer=initializer, initargs=initargs) as pool:
+        for out in pool.imap_unordered(fn, items, chunksize=1):
+            yield out
+            tick()
+
+
+def run_study(tasks: list[str], n: int, seed: int, styles: list[str], methods: list[str] = list(METHODS),
+              jobs: int = 1, progress: bool = True) -> tuple[list[Row], dict[tuple[str, str], str]]:
+    """All rows of the study (sorted), and the (task, style) pairs that could not be taught, with why."""
+    from handloop.executive.planning import CLEARANCE
+    from handloop.executive.motion.planner import TrajectoryPlanner
+    from handloop.sim.placements import reachable
+    from handloop.skills.rules import Skill
+
+    bar = Progress(len(tasks) * len(styles), "teach", enabled=progress)
+    taught = dict(_map(_teach_job, [(t, s, seed) for t in tasks for s in styles], jobs, tick=bar.step))
+    bar.close()
+    skills = {k: v for k, v in taught.items() if isinstance(v, dict)}
+    untaught = {k: v for k, v in taught.items() if isinstance(v, str)}
+    planner = TrajectoryPlanner(clearance=CLEARANCE)
+    rows: list[Row] = []
+    todo: list[Job] = []
+    for job in jobs_of(tasks, n, seed, styles, ["segmented"]):
+        if (job.task, job.style) not in skills:
+            continue
+        reach = reachable(job.task, job.placement, Skill.from_dict(skills[(job.task, job.style)]["segmented"]), planner)
+        for m in methods:
+            j = Job(job.task, job.style, seed, job.placement, m)
+            if reach.ok:
+                todo.append(j)
+            else:
+                rows.append(_row(j, False, None, "unreachable", "", 0.0, 0.0, 0.0, reach.why))
+    bar = Progress(len(todo), "runs", enabled=progress)
+    rows += list(_map(run_job, todo, jobs, initargs=(skills,), initializer=_init_worker, tick=bar.step))
+    bar.close()
+    return sorted(rows, key=lambda r: r.key), untaught
+
+
+class Progress:
+    """A one-line progress bar on stderr: count, percent, elapsed and estimated remaining time."""
+
+    def __init__(self, total: int, label: str, enabled: bool = True, width: int = 30) -> None:
+        self.total, self.label, self.enabled, self.width = max(total, 1), label, enabled, width
+        self.done = 0
+        self.t0 = time.perf_counter()
+        self._draw()
+
+    def step(self) -> None:
+        self.done += 1
+        self._draw()
+
+    def _draw(self) -> None:
+        if not self.enabled:
+            return
+        f = self.done / self.total
+        elapsed = time.perf_counter() - self.t0
+        eta = elapsed / f - elapsed if f > 0 else 0.0
+        bar = "#" * int(f * self.width)
+        sys.stderr.write(f"\r{self.label:>5} [{bar:<{self.width}}] {self.done}/{self.total} {100 * f:3.0f} %"
+                         f"  {elapsed:5.0f} s, about {eta:4.0f} s left ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+FIELDS = tuple(Row.__dataclass_fields__)
