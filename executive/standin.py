@@ -119,7 +119,7 @@ class KinematicRobot:
 
 
 @dataclass
-class ManualClock:
+class StandInClock:
     """Time that moves only when waited on; advances the stand-in robot as it goes."""
 
     robot: KinematicRobot

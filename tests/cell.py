@@ -18,7 +18,7 @@ from handloop.executive.registry import NodeArgs
 from handloop.executive.robot import JointTrajectory
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
 from handloop.executive.segment import CartesianPath, GripperAction, Part
-from handloop.executive.standin import KinematicRobot, ManualClock
+from handloop.executive.standin import KinematicRobot, StandInClock
 from handloop.executive.world import Observation, WorldState
 
 DOWN = g.transform(np.diag([1.0, -1.0, -1.0]))  # TCP z pointing down
@@ -126,7 +126,7 @@ class Cell:
         self.attached: np.ndarray | None = None
         self.lids = {c.id: 0.0 for c in (self.source, self.sink) if c.has_lid}
         self.robot = KinematicRobot(q_of(HOME), fk, grasp_stop=self._grasp_stop)
-        self.clock = ManualClock(self.robot)
+        self.clock = StandInClock(self.robot)
         self.world = WorldState(self.scene, self.robot.q)
         self.planner = LinePlanner()
         self.segments = GoalSegments(self)
