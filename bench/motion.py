@@ -27,7 +27,8 @@ import numpy as np
 
 from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import PlanningScene
-from handloop.executive.motion.kinematics import HOME, Panda
+from handloop.executive.motion.kinematics import ArmKinematics
+from handloop.executive.robot_model import PANDA
 from handloop.executive.motion.planner import STAGES, MotionPlan, TrajectoryPlanner
 from handloop.executive.planning import CLEARANCE
 from handloop.executive.scene import Scene
@@ -80,7 +81,7 @@ def plan_task(planner: TrajectoryPlanner, scene: Scene, parts: dict[str, list[Pa
     steps = list(steps if steps is not None else parts)
     t0, c0 = time.perf_counter(), time.thread_time()
     ps = PlanningScene.from_scene(scene)
-    q = HOME.copy()
+    q = PANDA.home.copy()
     plans, rollout, rollout_cpu = [], [], []
     for step in steps:
         r0, rc0 = time.perf_counter(), time.thread_time()
@@ -117,8 +118,8 @@ def _rate(fn, seconds: float = 0.3) -> float:
 
 def _ruckig_call(planner: TrajectoryPlanner) -> None:
     """One time-synchronised ruckig call as the timing makes it for a start that is not at rest."""
-    q1 = HOME + 0.05
-    planner.timing._ruckig(0, (HOME, np.full(7, 0.1), np.zeros(7)), (q1, np.full(7, 0.05), np.zeros(7)), 0.2, True)
+    q1 = PANDA.home + 0.05
+    planner.timing._ruckig(0, (PANDA.home, np.full(7, 0.1), np.zeros(7)), (q1, np.full(7, 0.05), np.zeros(7)), 0.2, True)
 
 
 def collision_rates(planner: TrajectoryPlanner, scene: Scene, q: np.ndarray) -> dict[str, float]:
@@ -156,7 +157,7 @@ def collision_rates(planner: TrajectoryPlanner, scene: Scene, q: np.ndarray) -> 
     return out
 
 
-def _coal_rate(panda: Panda, ps: PlanningScene, q: np.ndarray) -> float | None:
+def _coal_rate(panda: ArmKinematics, ps: PlanningScene, q: np.ndarray) -> float | None:
     """coal (shipped with pinocchio): URDF collision geometry + scene boxes, broadphase in C++."""
     try:
         import coal
@@ -241,7 +242,7 @@ def measure(repeat: int = 30) -> list[dict]:
     figs.append(_fig("task_samples_sampled", samples, "samples"))
     # At the grasp (inside the source crate, the narrowphase has work to do) and at home (free space).
     q_grasp = last[0].trajectories[-1].q[-1]
-    for where, q in (("grasp", q_grasp), ("home", HOME)):
+    for where, q in (("grasp", q_grasp), ("home", PANDA.home)):
         for name, rate in collision_rates(planner, scene, q).items():
             figs.append(_fig(f"collision_checks_per_s/{name}/{where}", rate, "checks/s"))
     return figs

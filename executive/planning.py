@@ -15,7 +15,9 @@ from handloop.executive import geometry as g
 from handloop.executive.context import StepPlan
 from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import HeldObject, PlanningScene
+from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.motion.planner import TrajectoryPlanner
+from handloop.executive.robot_model import PANDA, RobotModel
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Part
 from handloop.executive.world import WorldState
@@ -42,8 +44,9 @@ def planning_scene(world: WorldState) -> PlanningScene:
 class WorldStepPlanner:
     """Plans a step's parts against the observed world; raises ``PlanningError`` when it cannot."""
 
-    def __init__(self, planner: TrajectoryPlanner | None = None) -> None:
-        self.planner = planner or TrajectoryPlanner(clearance=CLEARANCE)
+    def __init__(self, planner: TrajectoryPlanner | None = None, robot: RobotModel = PANDA) -> None:
+        """``robot``: the arm to plan for, when no ``planner`` is given (its kinematics, limits, home)."""
+        self.planner = planner or TrajectoryPlanner(clearance=CLEARANCE, panda=ArmKinematics(robot))
 
     def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> StepPlan:
         allowed = allowed_contacts(step, roles.source or "", roles.sink or "", roles.object)

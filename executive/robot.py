@@ -18,8 +18,6 @@ from typing import Protocol
 
 import numpy as np
 
-N_JOINTS = 7
-
 
 class TrajectorySource(Protocol):
     """A joint motion that can be evaluated at any times (e.g. the planner's constant-jerk pieces)."""
@@ -28,7 +26,7 @@ class TrajectorySource(Protocol):
     def duration(self) -> float: ...
 
     def evaluate(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions, velocities, accelerations (M, 7) at ``times`` (M,) from the start."""
+        """Positions, velocities, accelerations (M, joints) at ``times`` (M,) from the start."""
 
 
 def sample_times(duration: float, rate: float) -> np.ndarray:
@@ -73,9 +71,11 @@ class JointTrajectory:
 
     def _set(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> None:
         n = len(t)
-        for field_name, a in (("q", q), ("dq", dq), ("ddq", ddq)):
-            if a.shape != (n, N_JOINTS):
-                raise ValueError(f"JointTrajectory.{field_name}: expected shape ({n}, {N_JOINTS}), got {a.shape}")
+        if q.ndim != 2 or q.shape[0] != n or q.shape[1] < 1:
+            raise ValueError(f"JointTrajectory.q: expected shape ({n}, joints), got {q.shape}")
+        for field_name, a in (("dq", dq), ("ddq", ddq)):
+            if a.shape != q.shape:
+                raise ValueError(f"JointTrajectory.{field_name}: expected shape {q.shape} (as q), got {a.shape}")
         if n < 1 or np.any(np.diff(t) <= 0):
             raise ValueError("JointTrajectory.t: needs at least one sample and strictly increasing times")
         self._arrays = (t, q, dq, ddq)
@@ -103,15 +103,15 @@ class JointTrajectory:
         return self._samples()[0]
 
     @property
-    def q(self) -> np.ndarray:  # (N, 7)
+    def q(self) -> np.ndarray:  # (N, joints)
         return self._samples()[1]
 
     @property
-    def dq(self) -> np.ndarray:  # (N, 7)
+    def dq(self) -> np.ndarray:  # (N, joints)
         return self._samples()[2]
 
     @property
-    def ddq(self) -> np.ndarray:  # (N, 7)
+    def ddq(self) -> np.ndarray:  # (N, joints)
         return self._samples()[3]
 
     @property
@@ -122,7 +122,7 @@ class JointTrajectory:
         """Position and velocity at time ``t`` (linear interpolation, held after the end)."""
         ts, q, dq, _ = self._samples()
         if t >= ts[-1]:
-            return q[-1].copy(), np.zeros(N_JOINTS)
+            return q[-1].copy(), np.zeros(q.shape[1])
         i = int(np.searchsorted(ts, t, side="right")) - 1
         i = max(i, 0)
         a = (t - ts[i]) / (ts[i + 1] - ts[i])

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from handloop.executive import geometry as g
+from handloop.executive.robot_model import PANDA, RobotModel
 from handloop.executive.scene import ContainerSpec, Scene
 
 LID_OPEN = np.radians(70.0)  # a lid opened at least this far lets a gripper in
@@ -130,10 +131,15 @@ class RobotState:
 
 
 class WorldState:
-    """Containers, blocks and robot, derived from observations; the blackboard's ground."""
+    """Containers, blocks and robot, derived from observations; the blackboard's ground.
 
-    def __init__(self, scene: Scene, q0: np.ndarray | None = None) -> None:
+    ``robot`` is the robot model: until the first observation the arm is at its home (or ``q0``)
+    with the gripper fully open, and a gripper width is read against its range.
+    """
+
+    def __init__(self, scene: Scene, q0: np.ndarray | None = None, robot: RobotModel = PANDA) -> None:
         self.scene = copy.deepcopy(scene)
+        self.robot_model = robot
         self.time = 0.0
         self.containers = {
             c.id: ContainerState(c, c.T_world, 0.0 if c.has_lid else None) for c in self.scene.containers
@@ -143,7 +149,8 @@ class WorldState:
             c = self.scene.container(b.inside) if b.inside else None
             T = c.T_world @ b.T_container(c) if c else np.eye(4)
             self.blocks[b.id] = BlockState(b.id, b.size, T, observed=False)
-        self.robot = RobotState(np.zeros(7) if q0 is None else np.asarray(q0, float), 0.08, np.eye(4))
+        q = robot.home.copy() if q0 is None else np.asarray(q0, float)
+        self.robot = RobotState(q, robot.max_opening, np.eye(4))
         self._contacts: dict[str, int] | None = None
         self.fault: str | None = None  # why the last observation was refused, if it was
         self._derive()

@@ -32,23 +32,25 @@ import mujoco
 import numpy as np
 
 from handloop.executive.motion import kinematics
+from handloop.executive.robot_model import PANDA
 
-ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
-FINGER_JOINTS: tuple[str, str] = ("panda_finger_joint1", "panda_finger_joint2")
-FINGER_BODIES: tuple[str, str] = ("panda_leftfinger", "panda_rightfinger")
-HAND_BODY = "panda_hand"
-TCP_BODY = "panda_hand_tcp"
+# Names and figures of the executive's robot model: the sim builds the same arm.
+ARM_JOINTS: tuple[str, ...] = PANDA.arm_joints
+FINGER_JOINTS: tuple[str, ...] = PANDA.finger_joints
+FINGER_BODIES: tuple[str, ...] = PANDA.finger_links
+HAND_BODY = PANDA.hand_links[0]
+TCP_BODY = PANDA.tcp_frame
 TCP_SITE = "tcp"
 GRIPPER_TENDON = "panda_gripper_width"
 GRIPPER_ACTUATOR = "panda_gripper"
 ROBOT_PREFIX = "panda_"
 
-HOME = kinematics.HOME.copy()
+HOME = PANDA.home.copy()
 """The motion layer's home posture (elbow up, hand above the table pointing down); the sim starts there."""
 
 EFFORT_LIMITS = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # Nm, from the URDF
 ARM_ARMATURE = np.array([0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.05])  # kg m^2, reflected rotor inertia
-MAX_WIDTH = 0.08  # m, both fingers fully open
+MAX_WIDTH = PANDA.max_opening  # m, both fingers fully open
 MAX_GRIPPER_FORCE = 70.0  # N per finger, the Franka hand's continuous force
 
 # The fingers' rubber tips: the fourth collision box of each finger in the URDF.
@@ -73,7 +75,7 @@ class PandaModelError(RuntimeError):
 def panda_urdf_path() -> Path:
     """The Panda URDF shipped by example-robot-data: the motion layer's, so both use one model."""
     try:
-        return Path(kinematics.panda_urdf_path())
+        return Path(kinematics.urdf_path(PANDA))
     except FileNotFoundError as e:
         raise PandaModelError(str(e)) from None
 

@@ -31,9 +31,9 @@ import mujoco
 import numpy as np
 
 from handloop.executive import geometry as g
-from handloop.executive.motion.limits import DQ_MAX
 from handloop.executive.motion.timing import TimingError, stop_trajectory
 from handloop.executive.robot import NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot_model import PANDA
 from handloop.executive.scene import Scene
 from handloop.sim import panda
 from handloop.sim.builder import ModelIndex, build_model
@@ -46,7 +46,7 @@ TRACKING_LIMIT = 0.05  # rad: a larger joint error fails the running trajectory
 SETTLE_TOLERANCE = 1e-3  # rad: a trajectory is done once its end is held this closely
 SETTLE_TIMEOUT = 0.5  # s after the end of a trajectory
 START_TOLERANCE = 0.02  # rad: a trajectory must start this close to the measured joints
-VELOCITY_LIMITS = DQ_MAX  # rad/s, the Panda's published joint velocity limits
+VELOCITY_LIMITS = PANDA.dq_max  # rad/s, the Panda's published joint velocity limits
 BRAKE_ACCELERATION = np.array([7.5, 3.75, 5.0, 6.25, 7.5, 10.0, 10.0])  # rad/s^2, half the Panda's (fallback stop)
 GRIPPER_KP = 4000.0  # N/m of width error
 GRIPPER_MOVE_FORCE = panda.MAX_GRIPPER_FORCE

@@ -26,12 +26,12 @@ import numpy as np
 
 from handloop.executive import input_limits
 from handloop.executive.geometry import planar, pose_to_transform, transform_to_pose
+from handloop.executive.robot_model import PANDA, RobotModel
 from handloop.executive.rules import STEPS
 
 FORMAT = "handloop.demonstration"
 VERSION = 1
 MIN_RATE_HZ = 100.0
-N_JOINTS = 7
 
 EventKind = Literal["grasp", "release", "open"]
 EVENT_KINDS: tuple[str, ...] = ("grasp", "release", "open")
@@ -137,7 +137,7 @@ class Demonstration:
 
     Sample arrays share the first axis N: ``t`` (N,) seconds, strictly increasing, at least
     100 Hz; ``position`` (N, 3) metres and ``quaternion`` (N, 4) ``[w, x, y, z]`` of the TCP in
-    the world (robot base) frame; ``joints`` (N, 7) radians; ``gripper_width`` (N,) measured finger
+    the world (robot base) frame; ``joints`` (N, joints of the robot) radians; ``gripper_width`` (N,) measured finger
     opening in metres; ``gripper_command`` (N,) the commanded opening in metres.
     ``T_world_source`` / ``T_world_sink`` are the containers' 4x4 poses during the demonstration
     (see :func:`executive.geometry.planar` for a pose from ``x, y, yaw``).
@@ -163,7 +163,7 @@ class Demonstration:
             raise DemonstrationError(f"samples.t: {input_limits.refusal(f'{n} samples', 'MAX_DEMO_SAMPLES')}")
         self.position = _floats(self.position, (n, 3), "samples.position")
         self.quaternion = _floats(self.quaternion, (n, 4), "samples.quaternion")
-        self.joints = _floats(self.joints, (n, N_JOINTS), "samples.joints")
+        self.joints = _floats(self.joints, (n, None), "samples.joints")  # as many as the robot has
         self.gripper_width = _floats(self.gripper_width, (n,), "samples.gripper_width")
         self.gripper_command = _floats(self.gripper_command, (n,), "samples.gripper_command")
         self.T_world_source = _rigid(self.T_world_source, "source_pose")
@@ -349,7 +349,8 @@ class DemonstrationRecorder:
         demo = rec.finish(task, T_world_source, T_world_sink, metadata={"teacher": "scripted"})
     """
 
-    def __init__(self) -> None:
+    def __init__(self, robot: RobotModel = PANDA) -> None:
+        self._n_joints = robot.n_joints  # a robot's joint state may carry more (e.g. fingers)
         self._t: list[float] = []
         self._p: list[np.ndarray] = []
         self._q: list[np.ndarray] = []
@@ -367,7 +368,7 @@ class DemonstrationRecorder:
         self._t.append(float(t))
         self._p.append(p)
         self._q.append(q)
-        self._joints.append(np.asarray(joints, float).reshape(-1)[:N_JOINTS])
+        self._joints.append(np.asarray(joints, float).reshape(-1)[:self._n_joints])
         self._width.append(float(gripper_width))
         self._command.append(float(gripper_command))
 

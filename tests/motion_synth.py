@@ -16,7 +16,8 @@ import numpy as np
 
 from handloop.executive import geometry as g
 from handloop.executive.motion.ik import rotation_matrices, rotation_vectors
-from handloop.executive.motion.kinematics import HOME, Panda
+from handloop.executive.motion.kinematics import ArmKinematics
+from handloop.executive.robot_model import PANDA
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
 from handloop.executive.segment import CartesianPath, GripperAction, Part
 
@@ -58,7 +59,7 @@ class Leg:
     lift: float = 0.0
 
 
-def hand_below_tcp(panda: Panda) -> float:
+def hand_below_tcp(panda: ArmKinematics) -> float:
     """How far the hand's collision mesh reaches below the TCP along the approach axis (m)."""
     from handloop.executive.motion.collision import urdf_collision_geoms
 
@@ -69,9 +70,9 @@ def hand_below_tcp(panda: Panda) -> float:
     return float(-np.concatenate(z).max())
 
 
-def teaching_legs(panda: Panda, scene: Scene) -> tuple[np.ndarray, list[Leg]]:
+def teaching_legs(panda: ArmKinematics, scene: Scene) -> tuple[np.ndarray, list[Leg]]:
     """Where the synthetic teacher moves the TCP: (home pose, legs in rule order)."""
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     src, snk = scene.container(SOURCE), scene.container(SINK)
     block = scene.block(BLOCK)
 
@@ -134,7 +135,7 @@ class Recording:
     events: list[tuple[float, str, float, float]]  # (t, kind, width, force)
 
 
-def record(panda: Panda, scene: Scene) -> Recording:
+def record(panda: ArmKinematics, scene: Scene) -> Recording:
     """Play the legs: rest at home, then each rule's lead-in rest, its reaches and pauses."""
     T_home, legs = teaching_legs(panda, scene)
     dt = 1.0 / RATE
@@ -162,7 +163,7 @@ def record(panda: Panda, scene: Scene) -> Recording:
     return Recording(np.arange(len(T)) * dt, T, np.array(width), starts, events)
 
 
-def crate_to_crate(panda: Panda, scene: Scene) -> dict[str, list[Part]]:
+def crate_to_crate(panda: ArmKinematics, scene: Scene) -> dict[str, list[Part]]:
     """Each rule's parts as the recording itself (what a perfect DMP reproduction would give)."""
     rec = record(panda, scene)
     bounds = [rec.starts[s] for s in STEPS] + [rec.t[-1]]

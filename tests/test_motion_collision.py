@@ -10,17 +10,18 @@ import pytest
 
 from handloop.executive import geometry as g
 from handloop.executive.motion import bounds
-from handloop.executive.motion.allowed import NONE, AllowedContacts, allowed_contacts
+from handloop.executive.motion.allowed import GRIPPER, NONE, AllowedContacts, allowed_contacts
 from handloop.executive.motion.collision import CollisionChecker, HeldObject, SweptMotion, PlanningScene, urdf_collision_geoms
 from handloop.executive.motion.ik import PathIK, waypoints
-from handloop.executive.motion.kinematics import HOME, Panda
+from handloop.executive.motion.kinematics import ArmKinematics
+from handloop.executive.robot_model import PANDA
 from handloop.executive.motion.timing import TimeParametrizer
 from handloop.executive.scene import BlockSpec, BoxPart, ContainerSpec, Scene
 
 
 @pytest.fixture(scope="module")
-def panda() -> Panda:
-    return Panda()
+def panda() -> ArmKinematics:
+    return ArmKinematics()
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +34,8 @@ def ik(panda) -> PathIK:
     return PathIK(panda)
 
 
-def tcp_down(panda: Panda, p) -> np.ndarray:
-    return g.transform(panda.fk(HOME)[:3, :3], np.asarray(p, float))
+def tcp_down(panda: ArmKinematics, p) -> np.ndarray:
+    return g.transform(panda.fk(PANDA.home)[:3, :3], np.asarray(p, float))
 
 
 def test_geometry_is_placed_like_pinocchios_geometry_model(panda, checker):
@@ -43,7 +44,7 @@ def test_geometry_is_placed_like_pinocchios_geometry_model(panda, checker):
     gd = gm.createData()
     data = panda.full.createData()
     world = checker.compile(PlanningScene([], finger_opening=0.05), NONE)
-    q = HOME + np.array([0.3, -0.2, 0.1, 0.3, -0.4, 0.2, 0.5])
+    q = PANDA.home + np.array([0.3, -0.2, 0.1, 0.3, -0.4, 0.2, 0.5])
     pin.forwardKinematics(panda.full, data, np.concatenate([q, [0.025, 0.025]]))
     pin.updateGeometryPlacements(panda.full, data, gm, gd)
     joints = panda.joint_poses(q)
@@ -73,7 +74,7 @@ def test_separation_bound_is_below_fcl_and_exact_over_a_face(panda, checker):
     world = checker.compile(PlanningScene([wall]), NONE)
     worst_gap = 0.0
     for _ in range(30):
-        q = HOME + rng.uniform(-0.4, 0.4, 7)
+        q = PANDA.home + rng.uniform(-0.4, 0.4, 7)
         joints = panda.joint_poses(q)
         for k in range(len(world.bodies)):
             sep = bounds.separation(world.verts[k][None], joints[world.joint_of[k]][None], world.R, world.c, world.half)[0]
@@ -84,7 +85,7 @@ def test_separation_bound_is_below_fcl_and_exact_over_a_face(panda, checker):
     # The hand right above a wide table-like box: the bound is the exact distance.
     floor = BoxPart("floor", (0.5, 0.5, 0.01), g.transform(p=[0.4, 0.0, 0.1]), "wall")
     world = checker.compile(PlanningScene([floor]), NONE)
-    q = HOME
+    q = PANDA.home
     joints = panda.joint_poses(q)
     k = [b.name for b in world.bodies].index("panda_hand")
     sep = bounds.separation(world.verts[k][None], joints[7][None], world.R, world.c, world.half)[0]
@@ -108,7 +109,7 @@ def wall_through(point: np.ndarray, height: float = 1.2) -> Scene:
 
 
 def test_planted_link_against_crate_wall_is_found(panda, checker):
-    q = HOME + np.array([0.0, 0.3, 0.0, 0.4, 0.0, 0.0, 0.0])
+    q = PANDA.home + np.array([0.0, 0.3, 0.0, 0.4, 0.0, 0.0, 0.0])
     p6 = panda.joint_poses(q)[6][:3, 3]  # panda_link6's origin (the wrist), inside the wall's height
     world = checker.compile(PlanningScene.from_scene(wall_through(p6)), NONE)
     hits = checker.check_config(q, world)
@@ -126,7 +127,7 @@ def test_planted_held_object_against_shelf_board_is_found(panda, checker, ik):
     top = (shelf.T_world @ board.T)[2, 3] + board.half[2]
     # The TCP 3 cm above the board, holding a 12 cm tall block by its middle: the block's lower
     # half reaches through the board, the fingertips (9.5 mm below the TCP) stay clear of it.
-    q = ik.solve_pose(tcp_down(panda, [0.55, 0.0, top + 0.03]), HOME)
+    q = ik.solve_pose(tcp_down(panda, [0.55, 0.0, top + 0.03]), PANDA.home)
     held = HeldObject("block_1", (0.02, 0.02, 0.06), np.eye(4))
     world = checker.compile(PlanningScene.from_scene(Scene([shelf], []), held=held), NONE)
     hits = checker.check_config(q, world)
@@ -142,9 +143,9 @@ def crate_scene() -> Scene:
                  [BlockSpec("block_1", inside="crate_a")])
 
 
-def approach_path(panda: Panda, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+def approach_path(panda: ArmKinematics, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     c = scene.container("crate_a")
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     t = np.arange(251) / 100.0
     u = t / 2.5
     T = np.repeat(T_home[None], len(t), axis=0)
@@ -160,7 +161,7 @@ def approach_path(panda: Panda, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
 def test_clear_path_into_a_crate_passes(panda, checker, ik):
     scene = crate_scene()
     t, T = approach_path(panda, scene)
-    res = ik.solve(*waypoints(t, T, ik.opt), HOME)
+    res = ik.solve(*waypoints(t, T, ik.opt), PANDA.home)
     allowed = allowed_contacts("approach", "crate_a", "crate_b", "block_1")
     world = checker.compile(PlanningScene.from_scene(scene), allowed)
     timed = TimeParametrizer().follow(res.t, res.q, res.T_tcp)
@@ -175,7 +176,7 @@ def test_clear_path_into_a_crate_passes(panda, checker, ik):
 
 
 def test_motion_through_a_thin_wall_between_clear_samples_is_caught(panda, checker, ik):
-    qa = ik.solve_pose(tcp_down(panda, [0.5, -0.2, 0.3]), HOME)
+    qa = ik.solve_pose(tcp_down(panda, [0.5, -0.2, 0.3]), PANDA.home)
     qb = ik.solve_pose(tcp_down(panda, [0.5, 0.2, 0.3]), qa)
     wall = BoxPart("wall/thin", (0.1, 0.0015, 0.1), g.transform(p=[0.5, 0.0, 0.3]), "wall")
     world = checker.compile(PlanningScene([wall]), NONE)
@@ -194,14 +195,14 @@ def test_motion_through_a_thin_wall_between_clear_samples_is_caught(panda, check
 
 def test_allowed_contacts_per_step():
     a = allowed_contacts("approach", "src", "snk", "b1")
-    assert a.allows("panda_leftfinger", "b1") and a.allows("panda_hand", "b1")
+    assert a.allows(GRIPPER, "b1")
     assert not a.allows("panda_link7", "b1") and not a.allows("held", "src/floor")
     p = allowed_contacts("pickup", "src", "snk", "b1")
     assert p.allows("held", "src/floor") and not p.allows("held", "snk/floor")
     d = allowed_contacts("placedown", "src", "snk", "b1")
-    assert d.allows("held", "snk/floor") and d.allows("panda_rightfinger", "b1")
-    assert allowed_contacts("pre_source", "src", "snk", None).allows("panda_hand", "src/lid")
-    assert allowed_contacts("post_sink", "src", "snk", None).allows("panda_leftfinger", "snk/handle")
+    assert d.allows("held", "snk/floor") and d.allows(GRIPPER, "b1")
+    assert allowed_contacts("pre_source", "src", "snk", None).allows(GRIPPER, "src/lid")
+    assert allowed_contacts("post_sink", "src", "snk", None).allows(GRIPPER, "snk/handle")
     assert allowed_contacts("move", "src", "snk", "b1") == NONE == allowed_contacts("safemove", "src", "snk", "b1")
     assert isinstance(allowed_contacts("leave", "src", "snk", "b1"), AllowedContacts)
     with pytest.raises(ValueError):
@@ -238,12 +239,12 @@ def test_motion_bounds_cover_every_point_of_every_body(panda, checker, ik):
     # bound allows, and the chord's length is within ``moved``.
     t = np.arange(101) / 100.0
     s = t ** 3 * (10 - 15 * t + 6 * t * t)
-    T0 = panda.fk(HOME)
+    T0 = panda.fk(PANDA.home)
     T = np.repeat(T0[None], len(t), axis=0)
     T[:, :3, 3] = T0[:3, 3] + s[:, None] * (np.array([0.5, -0.3, 0.1]) - T0[:3, 3])
     for i, si in enumerate(s):
         T[i, :3, :3] = g.rot_z(0.7 * si) @ T0[:3, :3]
-    res = ik.solve(*waypoints(t, T, ik.opt), HOME)
+    res = ik.solve(*waypoints(t, T, ik.opt), PANDA.home)
     tp = TimeParametrizer()
     timed = tp.follow(res.t, res.q, res.T_tcp)
     world = checker.compile(PlanningScene([], held=HeldObject("b", (0.02, 0.02, 0.03), np.eye(4))), NONE)

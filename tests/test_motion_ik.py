@@ -8,7 +8,8 @@ import pytest
 from handloop.executive import geometry as g
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.ik import IKError, IKOptions, PathIK, resample, waypoints
-from handloop.executive.motion.kinematics import HOME, Panda, pose_error
+from handloop.executive.motion.kinematics import ArmKinematics, pose_error
+from handloop.executive.robot_model import PANDA
 from handloop.executive.motion.planner import TrajectoryPlanner, PlanningError
 from handloop.executive.motion.allowed import NONE
 from handloop.executive.scene import Scene
@@ -18,8 +19,8 @@ POS_TOL, ORI_TOL = 1e-3, np.radians(0.5)
 
 
 @pytest.fixture(scope="module")
-def panda() -> Panda:
-    return Panda()
+def panda() -> ArmKinematics:
+    return ArmKinematics()
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +41,9 @@ def line(T0: np.ndarray, T1: np.ndarray, duration: float = 2.0, rate: float = 10
     return t, T
 
 
-def table_targets(panda: Panda) -> list[np.ndarray]:
+def table_targets(panda: ArmKinematics) -> list[np.ndarray]:
     """TCP-down poses over the table area in front of the robot, with different yaws."""
-    R0 = panda.fk(HOME)[:3, :3]
+    R0 = panda.fk(PANDA.home)[:3, :3]
     out = []
     for x in (0.35, 0.5, 0.65):
         for y in (-0.35, 0.0, 0.35):
@@ -53,28 +54,28 @@ def table_targets(panda: Panda) -> list[np.ndarray]:
 
 
 def test_ik_reaches_the_table_area_along_paths_within_the_bounds(panda, ik):
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     for T_goal in table_targets(panda):
         t, T = line(T_home, T_goal)
         tw, Tw = waypoints(t, T, ik.opt)
-        res = ik.solve(tw, Tw, HOME)
+        res = ik.solve(tw, Tw, PANDA.home)
         dp, da = pose_error(np.array([panda.fk(q) for q in res.q]), Tw)
         assert dp.max() < POS_TOL and da.max() < ORI_TOL
         assert np.all(res.q >= ik.lo - 1e-9) and np.all(res.q <= ik.hi + 1e-9)
         assert np.abs(np.diff(res.q, axis=0)).max() <= ik.opt.max_joint_step
-        assert np.allclose(res.q[0], HOME)
+        assert np.allclose(res.q[0], PANDA.home)
 
 
 def test_single_poses_across_the_table(panda, ik):
     for T_goal in table_targets(panda):
-        q = ik.solve_pose(T_goal, HOME)
+        q = ik.solve_pose(T_goal, PANDA.home)
         dp, da = pose_error(panda.fk(q), T_goal)
         assert dp < POS_TOL and da < ORI_TOL
 
 
 def test_waypoints_are_evenly_spaced_and_keep_the_ends(panda):
     opt = IKOptions()
-    t, T = line(panda.fk(HOME), g.transform(panda.fk(HOME)[:3, :3], np.array([0.5, 0.3, 0.1])))
+    t, T = line(panda.fk(PANDA.home), g.transform(panda.fk(PANDA.home)[:3, :3], np.array([0.5, 0.3, 0.1])))
     w = resample(t, T, opt)
     tw, Tw = w.t, w.T
     # The end poses are the path's own; the near-rest ends of the minimum-jerk profile (below
@@ -92,7 +93,7 @@ def test_waypoints_are_evenly_spaced_and_keep_the_ends(panda):
 
 def test_pauses_are_holds_or_one_waypoint_interval(panda):
     opt = IKOptions()
-    T0, T1 = panda.fk(HOME), g.transform(panda.fk(HOME)[:3, :3], np.array([0.5, 0.3, 0.1]))
+    T0, T1 = panda.fk(PANDA.home), g.transform(panda.fk(PANDA.home)[:3, :3], np.array([0.5, 0.3, 0.1]))
     t, T = line(T0, T1)
     rest = np.arange(1, 101) / 100.0  # one second at rest
     # At the end: a hold after the last waypoint.
@@ -109,25 +110,25 @@ def test_pauses_are_holds_or_one_waypoint_interval(panda):
 
 
 def test_unreachable_pose_is_reported_with_sample_and_pose(panda, ik):
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     far = g.transform(T_home[:3, :3], np.array([1.4, 0.0, 0.3]))  # beyond the arm's 0.85 m reach
     t, T = line(T_home, far)
     tw, Tw = waypoints(t, T, ik.opt)
     with pytest.raises(IKError) as e:
-        ik.solve(tw, Tw, HOME)
+        ik.solve(tw, Tw, PANDA.home)
     assert 0 < e.value.sample < len(tw)
     assert e.value.pose.shape == (4, 4)
     assert "unreachable" in e.value.reason or "jump" in e.value.reason or "exceeds" in e.value.reason
 
 
 def test_planner_reports_unreachable_with_step_part_sample_pose(panda):
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     far = g.transform(T_home[:3, :3], np.array([1.4, 0.0, 0.3]))
     t, T = line(T_home, far)
     planner = TrajectoryPlanner(panda=panda)
     scene = PlanningScene.from_scene(Scene([], []))
     with pytest.raises(PlanningError) as e:
-        planner.plan("approach", [CartesianPath("approach.1", t, T)], HOME, scene, NONE)
+        planner.plan("approach", [CartesianPath("approach.1", t, T)], PANDA.home, scene, NONE)
     err = e.value
     assert err.kind == "unreachable" and err.step == "approach" and err.part == "approach.1"
     assert 0 < err.sample < len(t)
@@ -136,33 +137,33 @@ def test_planner_reports_unreachable_with_step_part_sample_pose(panda):
 
 
 def test_path_must_start_at_the_tcp(panda, ik):
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     T0 = T_home.copy()
     T0[0, 3] += 0.05
     t, T = line(T0, T_home)
     with pytest.raises(IKError) as e:
-        ik.solve(*waypoints(t, T, ik.opt), HOME)
+        ik.solve(*waypoints(t, T, ik.opt), PANDA.home)
     assert e.value.sample == 0 and "50.0 mm" in e.value.reason
 
 
 def test_posture_stays_comfortable_when_the_tcp_comes_back(panda, ik):
     # Out and back: the nullspace term keeps the arm from drifting into another posture.
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     T_goal = g.transform(g.rot_z(0.8) @ T_home[:3, :3], np.array([0.55, -0.3, 0.1]))
     t1, T1 = line(T_home, T_goal)
     t2, T2 = line(T_goal, T_home)
-    out = ik.solve(*waypoints(t1, T1, ik.opt), HOME)
+    out = ik.solve(*waypoints(t1, T1, ik.opt), PANDA.home)
     back = ik.solve(*waypoints(t2, T2, ik.opt), out.q[-1])
-    assert np.abs(back.q[-1] - HOME).max() < 0.25
+    assert np.abs(back.q[-1] - PANDA.home).max() < 0.25
 
 
 def test_coarse_waypoints_take_more_newton_steps_and_stay_within_bounds(panda):
     coarse = PathIK(panda, options=IKOptions(spacing=0.08, angle_spacing=0.3, max_dt=1.0))
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     T_goal = g.transform(g.rot_z(0.6) @ T_home[:3, :3], np.array([0.6, -0.3, 0.1]))
     t, T = line(T_home, T_goal)
     tw, Tw = waypoints(t, T, coarse.opt)
-    res = coarse.solve(tw, Tw, HOME)
+    res = coarse.solve(tw, Tw, PANDA.home)
     assert res.iterations > len(tw)  # more than one Newton step per waypoint was needed
     dp, da = pose_error(np.array([panda.fk(q) for q in res.q]), Tw)
     assert dp.max() < POS_TOL and da.max() < ORI_TOL

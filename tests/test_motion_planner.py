@@ -14,7 +14,7 @@ from handloop.bench import motion as bench
 from handloop.cli import main
 from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import PlanningScene
-from handloop.executive.motion.kinematics import HOME
+from handloop.executive.robot_model import PANDA
 from handloop.executive.motion.planner import TrajectoryPlanner, PlanningError
 from handloop.executive.robot import JointTrajectory
 from handloop.executive.scene import BoxPart
@@ -36,7 +36,7 @@ def test_crate_to_crate_plans_every_rule(planner, task):
     scene, parts = task
     run = bench.plan_task(planner, scene, parts)
     assert [p.step for p in run.plans] == list(synth.STEPS)
-    q = HOME
+    q = PANDA.home
     for plan, step in zip(run.plans, synth.STEPS):
         kinds = [type(x) for x in plan.items]
         assert kinds == [JointTrajectory if not isinstance(x, GripperAction) else GripperAction for x in parts[step]]
@@ -63,7 +63,7 @@ def test_a_box_in_the_way_is_a_collision_naming_both_bodies(planner, task):
     mid = path.T[len(path.T) // 2][:3, 3]
     ps.obstacles.append(BoxPart("crate_c/wall_left", (0.05, 0.005, 0.1), g.transform(p=mid - [0, 0, 0.05]), "wall"))
     held = ps.grasp(synth.BLOCK, path.T[0], 0.04)
-    q0 = planner.ik.solve_pose(path.T[0], HOME)
+    q0 = planner.ik.solve_pose(path.T[0], PANDA.home)
     with pytest.raises(PlanningError) as e:
         planner.plan("move", parts["move"], q0, held, allowed_contacts("move", synth.SOURCE, synth.SINK, synth.BLOCK))
     err = e.value
@@ -78,7 +78,7 @@ def test_nothing_is_planned_past_a_failing_part(planner, task):
     ps = PlanningScene.from_scene(scene)
     ps.obstacles.append(BoxPart("wall/x", (0.3, 0.3, 0.01), g.transform(p=[0.5, -0.25, 0.12]), "wall"))
     with pytest.raises(PlanningError) as e:
-        planner.plan("approach", parts["approach"], HOME, ps, allowed_contacts("approach", synth.SOURCE, synth.SINK, synth.BLOCK))
+        planner.plan("approach", parts["approach"], PANDA.home, ps, allowed_contacts("approach", synth.SOURCE, synth.SINK, synth.BLOCK))
     assert e.value.kind == "collision" and e.value.bodies[1] == "wall/x"
 
 

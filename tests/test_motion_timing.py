@@ -8,8 +8,9 @@ import ruckig
 
 from handloop.executive import geometry as g
 from handloop.executive.motion.ik import PathIK, waypoints
-from handloop.executive.motion.kinematics import HOME, Panda
-from handloop.executive.motion.limits import DDDQ_MAX, DDQ_MAX, DQ_MAX, Limits
+from handloop.executive.motion.kinematics import ArmKinematics
+from handloop.executive.robot_model import PANDA
+from handloop.executive.motion.limits import Limits
 from handloop.executive.motion.timing import TimeParametrizer, stop_trajectory
 from handloop.executive.robot import JointTrajectory
 
@@ -17,8 +18,8 @@ DT = 1e-3
 
 
 @pytest.fixture(scope="module")
-def panda() -> Panda:
-    return Panda()
+def panda() -> ArmKinematics:
+    return ArmKinematics()
 
 
 def assert_within(tr: JointTrajectory, lim: Limits, rel: float = 1e-6) -> None:
@@ -35,10 +36,10 @@ def assert_within(tr: JointTrajectory, lim: Limits, rel: float = 1e-6) -> None:
     assert np.abs(np.diff(tr.q, axis=0) - 0.5 * (tr.dq[1:] + tr.dq[:-1]) * dt).max() < 1e-5
 
 
-def paths(panda: Panda) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Joint waypoint paths: TCP lines from HOME across the table, taught fast (1 s)."""
+def paths(panda: ArmKinematics) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joint waypoint paths: TCP lines from PANDA.home across the table, taught fast (1 s)."""
     ik = PathIK(panda)
-    T_home = panda.fk(HOME)
+    T_home = panda.fk(PANDA.home)
     out = []
     for goal, yaw in (([0.5, -0.3, 0.1], 0.7), ([0.6, 0.35, 0.3], -0.5), ([0.35, 0.1, 0.05], 0.0)):
         t = np.arange(101) / 100.0
@@ -47,7 +48,7 @@ def paths(panda: Panda) -> list[tuple[np.ndarray, np.ndarray]]:
         T[:, :3, 3] = T_home[:3, 3] + s[:, None] * (np.array(goal) - T_home[:3, 3])
         for i, si in enumerate(s):
             T[i, :3, :3] = g.rot_z(si * yaw) @ T_home[:3, :3]
-        res = ik.solve(*waypoints(t, T, ik.opt), HOME)
+        res = ik.solve(*waypoints(t, T, ik.opt), PANDA.home)
         out.append((res.t, res.q, res.T_tcp))
     return out
 
@@ -171,7 +172,7 @@ def test_a_path_beyond_a_position_limit_is_a_timing_error():
     from handloop.executive.motion.timing import TimingError
 
     lim = Limits()
-    q = np.tile(HOME, (5, 1))
+    q = np.tile(PANDA.home, (5, 1))
     q[:, 3] = np.linspace(-2.0, lim.q_max[3] + 0.01, 5)  # joint 4 ends past its upper limit
     with pytest.raises(TimingError) as e:
         TimeParametrizer(lim).follow(np.arange(5.0), q)
@@ -199,7 +200,7 @@ def test_stop_from_full_speed_comes_to_rest_within_the_limits():
         # A state within the limits: at full speed the acceleration cannot point further out
         # (the jerk limit would carry the velocity past its limit before it could turn).
         ddq = -np.sign(dq) * lim.ddq * rng.uniform(0.0, 0.5, size=7)
-        tr = stop_trajectory(HOME, dq, ddq, lim)
+        tr = stop_trajectory(PANDA.home, dq, ddq, lim)
         assert np.allclose(tr.dq[0], dq) and np.allclose(tr.ddq[0], ddq)
         assert np.abs(tr.dq[-1]).max() < 1e-9 and np.abs(tr.ddq[-1]).max() < 1e-9
         assert_within(tr, lim)
@@ -208,15 +209,15 @@ def test_stop_from_full_speed_comes_to_rest_within_the_limits():
 
 def test_stop_with_the_published_limits_from_their_full_speed():
     lim = Limits(margin=1.0)
-    tr = TimeParametrizer(lim).stop(HOME, DQ_MAX.copy(), np.zeros(7))
+    tr = TimeParametrizer(lim).stop(PANDA.home, PANDA.dq_max.copy(), np.zeros(7))
     assert np.abs(tr.dq[-1]).max() < 1e-9
-    assert np.all(np.abs(tr.ddq) <= DDQ_MAX + 1e-9)
-    assert np.all(np.abs(np.diff(tr.ddq, axis=0)) / DT <= DDDQ_MAX * (1 + 1e-6))
+    assert np.all(np.abs(tr.ddq) <= PANDA.ddq_max + 1e-9)
+    assert np.all(np.abs(np.diff(tr.ddq, axis=0)) / DT <= PANDA.dddq_max * (1 + 1e-6))
 
 
 def test_margin_scales_the_published_limits():
     lim = Limits(margin=0.5)
-    assert np.allclose(lim.dq, 0.5 * DQ_MAX) and np.allclose(lim.dddq, 0.5 * DDDQ_MAX)
+    assert np.allclose(lim.dq, 0.5 * PANDA.dq_max) and np.allclose(lim.dddq, 0.5 * PANDA.dddq_max)
     assert lim.cart_v == pytest.approx(0.85)
     with pytest.raises(ValueError):
         Limits(margin=1.5)
@@ -240,7 +241,7 @@ def test_a_state_ruckig_refuses_is_a_timing_error():
     from handloop.executive.motion.timing import TimingError
 
     with pytest.raises(TimingError):
-        stop_trajectory(HOME, np.full(7, np.nan), np.zeros(7))
+        stop_trajectory(PANDA.home, np.full(7, np.nan), np.zeros(7))
 
 
 def test_holds_rest_at_the_path_ends(panda):

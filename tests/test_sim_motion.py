@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from handloop.executive import geometry as g
-from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.robot import Action, JointTrajectory, RobotError
 from handloop.sim import configurations as cfg
 from handloop.sim import panda
@@ -92,7 +92,7 @@ def test_home_is_held_under_gravity(crate_sim):
 
 
 def test_tcp_site_is_the_motion_layers_tcp(crate_sim):
-    sim, arm = crate_sim, Panda()
+    sim, arm = crate_sim, ArmKinematics()
     rng = np.random.default_rng(1)
     lo, hi = sim.index.arm_range.T
     for q in rng.uniform(lo, hi, size=(20, 7)):

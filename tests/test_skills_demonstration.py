@@ -97,7 +97,7 @@ def test_bad_contents_are_named(tmp_path: Path, demo: Demonstration):
     cases = []
     d = demo.to_dict()
     d["samples"]["joints"] = d["samples"]["joints"][:-3]
-    cases.append((d, r"samples.joints has shape \(1777, 7\), expected \(1780, 7\)"))
+    cases.append((d, r"samples.joints has shape \(1777, 7\), expected \(1780, N\)"))
     d = demo.to_dict()
     d["samples"]["t"][10] = d["samples"]["t"][9]
     cases.append((d, "samples.t does not increase at sample 10"))

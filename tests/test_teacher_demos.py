@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from handloop.executive import geometry as g
-from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.sim import panda
 from handloop.sim.configurations import BLOCK, SINK, scene_for
 from handloop.sim.observe import observe
@@ -90,7 +90,7 @@ def test_shelf_block_was_lifted_over_the_lip_and_pulled_out(shelf):
 
 def test_recorded_tcp_is_the_robot_forward_kinematics(crate):
     demo = crate.demo
-    arm = Panda()
+    arm = ArmKinematics()
     for i in np.linspace(0, len(demo.t) - 1, 7).astype(int):
         T = arm.fk(demo.joints[i])
         assert np.allclose(T[:3, 3], demo.position[i], atol=1e-6)
@@ -99,7 +99,7 @@ def test_recorded_tcp_is_the_robot_forward_kinematics(crate):
 
 def test_demonstration_starts_and_ends_at_home_at_rest_with_tremor(crate):
     demo = crate.demo
-    home = Panda().fk(panda.HOME)[:3, 3]
+    home = ArmKinematics().fk(panda.HOME)[:3, 3]
     assert np.linalg.norm(demo.position[0] - home) < 0.002
     assert np.linalg.norm(demo.position[-1] - home) < 0.003
     speed = np.linalg.norm(np.diff(demo.smoothed(0.05).position, axis=0), axis=1) * demo.rate_hz

@@ -1,10 +1,11 @@
 """Which contacts a step may make: everything else the collision check reports as a collision.
 
-Contacts are pairs (robot side, obstacle name). The robot side is a body name of
-:mod:`executive.motion.collision` (``panda_hand``, ``panda_leftfinger``, ...) or ``"held"`` for the
+Contacts are pairs (robot side, obstacle name). The robot side is a link of the robot model,
+``"gripper"`` for all of its hand and finger bodies (the collision check expands it with the
+robot model's ``gripper_bodies``, so no step names an arm's links), or ``"held"`` for the
 object in the gripper. Which contacts each step may make is a column of the rule table
 (:data:`executive.rules.RULES`, ``Rule.contacts``); :func:`allowed_contacts` turns it into the
-pairs of one run's bodies and obstacle names.
+pairs of one run's robot sides and obstacle names.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from dataclasses import dataclass, field
 
 from handloop.executive.rules import Roles, rule
 
-GRIPPER_BODIES: tuple[str, ...] = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+GRIPPER = "gripper"
 HELD = "held"
 
 
@@ -23,8 +24,9 @@ class AllowedContacts:
 
     pairs: frozenset[tuple[str, str]] = field(default_factory=frozenset)
 
-    def allows(self, body: str, obstacle: str) -> bool:
-        return (body, obstacle) in self.pairs
+    def allows(self, side: str, obstacle: str) -> bool:
+        """Whether robot side ``side`` (a body name, :data:`GRIPPER` or :data:`HELD`) may touch ``obstacle``."""
+        return (side, obstacle) in self.pairs
 
     def __or__(self, other: "AllowedContacts") -> "AllowedContacts":
         return AllowedContacts(self.pairs | other.pairs)
@@ -43,6 +45,5 @@ def allowed_contacts(step: str, source: str, sink: str, obj: str | None) -> Allo
     for contact in rule(step).contacts:
         obstacle = contact.obstacle(roles)
         if obstacle is not None:
-            bodies = GRIPPER_BODIES if contact.side == "gripper" else (HELD,)
-            pairs.update((b, obstacle) for b in bodies)
+            pairs.add((GRIPPER if contact.side == "gripper" else HELD, obstacle))
     return AllowedContacts(frozenset(pairs))

@@ -1,4 +1,4 @@
-"""Collision model: the Panda (and what it holds) against the scene's boxes; python-fcl decides.
+"""Collision model: the robot model's arm (and what it holds) against the scene's boxes; python-fcl decides.
 
 Robot geometry is the URDF's own collision geometry: each link's collision mesh as an FCL
 convex hull (the example-robot-data meshes are convex to within 1 mm, so the hull is the mesh)
@@ -44,14 +44,14 @@ import pinocchio as pin
 
 from handloop.executive import geometry as g
 from handloop.executive.motion import bounds
-from handloop.executive.motion.allowed import HELD, AllowedContacts
-from handloop.executive.motion.kinematics import FINGER_LINKS, MAX_OPENING, Panda, resolve_package_uri
+from handloop.executive.motion.allowed import GRIPPER, HELD, AllowedContacts
+from handloop.executive.motion.kinematics import ArmKinematics, resolve_package_uri
 from handloop.executive.motion.piecewise import JerkPieces
 from handloop.executive.scene import BoxPart, Scene
 
 MAX_CUTS = 16  # most pieces one step of the interval splitting cuts a piece into
-MOUNT: frozenset[tuple[str, str]] = frozenset({("panda_link0", "table")})
-"""Contacts that are never collisions: the base stands on the table."""
+FULLY_OPEN = float("inf")
+"""A finger opening meaning "as wide as the gripper goes" (the robot model clips it)."""
 
 
 # --- the planning scene ------------------------------------------------------------------
@@ -70,7 +70,7 @@ class PlanningScene:
 
     obstacles: list[BoxPart]
     held: HeldObject | None = None
-    finger_opening: float = MAX_OPENING
+    finger_opening: float = FULLY_OPEN
 
     @classmethod
     def from_scene(
@@ -79,7 +79,7 @@ class PlanningScene:
         lid_angles: dict[str, float] | None = None,
         block_poses: dict[str, np.ndarray] | None = None,
         held: HeldObject | None = None,
-        finger_opening: float = MAX_OPENING,
+        finger_opening: float = FULLY_OPEN,
         container_poses: dict[str, np.ndarray] | None = None,
     ) -> "PlanningScene":
         """Table, containers at ``container_poses``, lids at ``lid_angles`` and the free blocks
@@ -265,14 +265,18 @@ class _World:
 
 
 class CollisionChecker:
-    """Checks joint-space paths of one :class:`Panda` against planning scenes."""
+    """Checks joint-space paths of one arm (:class:`ArmKinematics`) against planning scenes."""
 
-    def __init__(self, panda: Panda, clearance: float = 0.005, min_segment: float = 5e-4) -> None:
+    def __init__(self, panda: ArmKinematics, clearance: float = 0.005, min_segment: float = 5e-4) -> None:
         self.panda = panda
+        robot = panda.robot
+        self._gripper = frozenset(robot.gripper_bodies)
+        # Contacts that are never collisions: the base stands on the table.
+        self._mount = frozenset({(robot.base_link, "table")})
         self.clearance = clearance
         self.min_segment = min_segment
         self._geoms = urdf_collision_geoms(panda.urdf)
-        self._links = [self._link_body(name) for name in self._geoms if name not in FINGER_LINKS]
+        self._links = [self._link_body(name) for name in self._geoms if name not in panda.robot.finger_links]
         self._finger_cache: dict[float, list[_Body]] = {}
         self._box_cache: dict[bytes, fcl.CollisionObject] = {}
         self._worlds: dict[tuple, _World] = {}
@@ -288,13 +292,13 @@ class CollisionChecker:
     def _fingers(self, opening: float) -> list[_Body]:
         key = round(float(opening), 4)
         if key not in self._finger_cache:
-            self._finger_cache[key] = [self._link_body(ln, self.panda.T_joint7_finger(ln, key)) for ln in FINGER_LINKS]
+            self._finger_cache[key] = [self._link_body(ln, self.panda.T_joint7_finger(ln, key)) for ln in self.panda.robot.finger_links]
         return self._finger_cache[key]
 
     def _held_body(self, held: HeldObject) -> _Body:
         T = self.panda.T_joint7_tcp @ held.T_tcp_object
         half = np.asarray(held.half, float)
-        return _Body(held.id, HELD, 7, T, [_Geom(fcl.Box(*(2 * half)), np.eye(4), *_box_points(half))]).finish()
+        return _Body(held.id, HELD, self.panda.nq, T, [_Geom(fcl.Box(*(2 * half)), np.eye(4), *_box_points(half))]).finish()
 
     def _box(self, part: BoxPart) -> fcl.CollisionObject:
         key = np.concatenate([np.asarray(part.half, float), np.asarray(part.T, float).ravel()]).tobytes()
@@ -331,11 +335,11 @@ class CollisionChecker:
         blocked = np.ones((len(bodies), len(obs)), bool)
         col = {n: k for k, n in enumerate(names)}
         for b, body in enumerate(bodies):
-            for key, name in allowed.pairs | MOUNT:
-                if key == body.key and name in col:
+            for key, name in allowed.pairs | self._mount:
+                if (key == body.key or (key == GRIPPER and body.key in self._gripper)) and name in col:
                     blocked[b, col[name]] = False
         # rho: anything attached at joint k >= j is at most (hops j+1..k) + reach away from j.
-        rho_b = np.zeros((len(bodies), 7))
+        rho_b = np.zeros((len(bodies), self.panda.nq))
         for k, b in enumerate(bodies):
             for j in range(1, b.joint + 1):
                 rho_b[k, j - 1] = self._hops[j:b.joint].sum() + b.reach

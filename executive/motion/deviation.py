@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.motion.timing import TimedPath
 from handloop.executive.segment import CartesianPath
 
@@ -17,7 +17,7 @@ TCP_CHECKS = 8  # intervals per path whose TCP deviation is measured by FK
 FIGURES = ("max_joint_rad", "max_tcp_mm", "bound_mm")
 
 
-def path_deviation(panda: Panda, part: CartesianPath, t_waypoints: np.ndarray, timed: TimedPath,
+def path_deviation(panda: ArmKinematics, part: CartesianPath, t_waypoints: np.ndarray, timed: TimedPath,
                    rho: np.ndarray) -> dict[str, float]:
     """Deviation figures of one timed path from its taught ``part``.
 

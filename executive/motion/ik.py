@@ -13,7 +13,7 @@ waypoints is handled by :mod:`executive.motion.collision` on the timed trajector
 Solver (:class:`PathIK`). Damped least squares on the TCP twist error (pinocchio's ``log6``,
 Jacobian in the TCP frame), one Newton step per waypoint, linearised at the extrapolation of the
 previous two solutions, to the configuration nearest to the previous solution plus a nullspace
-step towards :data:`~executive.motion.kinematics.HOME` (a comfortable posture, away from the joint
+step towards the robot model's ``home`` (a comfortable posture, away from the joint
 limits). Everything is verified afterwards for all waypoints at once: pose error, joint limits,
 and a bound on the joint step between waypoints (a path through a singularity is reported, not
 jumped). A waypoint that fails gets a fresh Newton step, else the careful solver (more damping,
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from handloop.executive.motion.kinematics import HOME, Panda, pose_error
+from handloop.executive.motion.kinematics import ArmKinematics, pose_error
 from handloop.executive.motion.limits import Limits
 
 try:  # eigenpy ships with pinocchio; its small SPD solve is ~3x cheaper than numpy's here
@@ -199,15 +199,15 @@ def rotation_matrices(w: np.ndarray) -> np.ndarray:
 
 
 class PathIK:
-    """Solves waypoint sequences for one :class:`Panda` model."""
+    """Solves waypoint sequences for one arm (:class:`ArmKinematics`)."""
 
-    def __init__(self, panda: Panda, limits: Limits = Limits(), options: IKOptions = IKOptions()) -> None:
+    def __init__(self, panda: ArmKinematics, limits: Limits = Limits(), options: IKOptions = IKOptions()) -> None:
         self.panda = panda
         self.limits = limits
         self.opt = options
         self.lo = np.maximum(limits.q_lo, panda.q_min)
         self.hi = np.minimum(limits.q_hi, panda.q_max)
-        self.home = np.clip(HOME, self.lo, self.hi)
+        self.home = np.clip(panda.robot.home, self.lo, self.hi)
         self._T7_tcp = panda.T_joint7_tcp
         self._p2 = (options.stop_fraction * options.pos_tol) ** 2
         self._o2 = (options.stop_fraction * options.ori_tol) ** 2
@@ -366,9 +366,10 @@ class PathIK:
         k = np.flatnonzero(bad)
         return start + int(k[0]) if len(k) else len(q)
 
-    def solve_pose(self, T: np.ndarray, q_seed: np.ndarray = HOME) -> np.ndarray:
-        """One pose from a seed configuration (no joint-step bound). Raises :class:`IKError`."""
-        q, _ = self._solve_one(np.asarray(T, float), np.asarray(q_seed, float), 0, 1, bound_step=False)
+    def solve_pose(self, T: np.ndarray, q_seed: np.ndarray | None = None) -> np.ndarray:
+        """One pose from a seed configuration (default home; no joint-step bound). Raises :class:`IKError`."""
+        seed = self.home if q_seed is None else np.asarray(q_seed, float)
+        q, _ = self._solve_one(np.asarray(T, float), seed, 0, 1, bound_step=False)
         dp, da = pose_error(self.panda.fk(q), T)
         if dp > self.opt.pos_tol or da > self.opt.ori_tol:
             raise IKError(0, 1, T, f"IK error {dp * 1e3:.2f} mm / {np.degrees(da):.2f} deg exceeds the bound")

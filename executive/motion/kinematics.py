@@ -1,13 +1,16 @@
-"""The Panda's kinematics: the example-robot-data URDF loaded by pinocchio, reduced to the arm.
+"""An arm's kinematics: its URDF loaded by pinocchio, reduced to the arm joints.
 
-The 7 arm joints are the configuration; the two finger joints are locked in the model and the
-finger opening enters only where geometry needs it (:meth:`Panda.T_joint7_finger`).
+Which arm is a :class:`~executive.robot_model.RobotModel` (default the Panda): its URDF, arm and
+finger joints, TCP frame and finger links. The arm joints are the configuration; the finger
+joints are locked in the model and the finger opening enters only where geometry needs it
+(:meth:`ArmKinematics.T_joint7_finger`).
 
-The TCP is the URDF's ``panda_hand_tcp`` frame: 0.1034 m along the hand's z axis from the hand
-frame (which sits on the flange, turned -45 deg about it). The URDF's fingertip pads ("rubber
-tip" collision boxes) span 0.0944 m to 0.1129 m along that axis with their centre at 0.10365 m,
-so the TCP lies at the pads' centre within 0.3 mm (checked in the tests from the URDF itself).
-TCP axes: z is the approach direction out of the hand, the fingers close along y, x = y cross z.
+The Panda's TCP is the URDF's ``panda_hand_tcp`` frame: 0.1034 m along the hand's z axis from
+the hand frame (which sits on the flange, turned -45 deg about it). The URDF's fingertip pads
+("rubber tip" collision boxes) span 0.0944 m to 0.1129 m along that axis with their centre at
+0.10365 m, so the TCP lies at the pads' centre within 0.3 mm (checked in the tests from the
+URDF itself). TCP axes: z is the approach direction out of the hand, the fingers close along y,
+x = y cross z.
 
 FK and Jacobians come from pinocchio; nothing here is a hand-written kinematic chain.
 """
@@ -21,44 +24,36 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-ARM_JOINTS: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
-FINGER_JOINTS: tuple[str, ...] = ("panda_finger_joint1", "panda_finger_joint2")
-TCP_FRAME = "panda_hand_tcp"
-FINGER_LINKS: tuple[str, ...] = ("panda_leftfinger", "panda_rightfinger")
-MAX_OPENING = 0.08  # both finger joints at their 0.04 m upper limit
-
-HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-"""A comfortable posture: elbow up, TCP pointing down about 0.3 m in front of the base.
-
-The IK's nullspace term pulls towards it, and the sim starts there."""
+from handloop.executive.robot_model import PANDA, RobotModel
 
 _PACKAGE = "example-robot-data"
-_PANDA_URDF = "share/example-robot-data/robots/panda_description/urdf/panda.urdf"
+_SHARE = Path("share/example-robot-data")
 
 
-def _share_root() -> Path:
+def _share_root(probe: str = PANDA.urdf) -> Path:
     """The cmeel prefix example-robot-data installed into (its ``share/`` lives there)."""
     try:
         dist = importlib.metadata.distribution(_PACKAGE)
         for f in dist.files or ():
-            if str(f).endswith("panda_description/urdf/panda.urdf"):
-                urdf = Path(dist.locate_file(f))
-                return urdf.parents[5]  # .../cmeel.prefix
+            if str(f).endswith(probe):
+                return Path(dist.locate_file(f)).parents[len(Path(probe).parts) + 1]  # .../cmeel.prefix
     except importlib.metadata.PackageNotFoundError:
         pass
     # Not installed as a distribution (e.g. a source checkout): try the interpreter's prefix.
     for base in (Path(sys.prefix), Path(sys.base_prefix)):
         for cand in base.glob("lib/python*/site-packages/cmeel.prefix"):
-            if (cand / _PANDA_URDF).is_file():
+            if (cand / _SHARE / probe).is_file():
                 return cand
     raise FileNotFoundError(
-        f"cannot find the Panda URDF: install the {_PACKAGE!r} package (pip install example-robot-data)"
+        f"cannot find the URDF {probe}: install the {_PACKAGE!r} package (pip install example-robot-data)"
     )
 
 
-def panda_urdf_path() -> Path:
-    """Path of the Panda URDF shipped by example-robot-data (shared with the sim)."""
-    return _share_root() / _PANDA_URDF
+def urdf_path(robot: RobotModel = PANDA) -> Path:
+    """Path of a robot model's URDF (shared with the sim)."""
+    if Path(robot.urdf).is_absolute():
+        return Path(robot.urdf)
+    return _share_root(robot.urdf) / _SHARE / robot.urdf
 
 
 def resolve_package_uri(uri: str) -> Path:
@@ -66,28 +61,30 @@ def resolve_package_uri(uri: str) -> Path:
     prefix = "package://example-robot-data/"
     if not uri.startswith(prefix):
         raise ValueError(f"unexpected mesh URI {uri!r} (expected {prefix}...)")
-    return _share_root() / "share" / "example-robot-data" / uri[len(prefix):]
+    return _share_root() / _SHARE / uri[len(prefix):]
 
 
-class Panda:
-    """The arm model: FK, Jacobians and frame placements for a 7-vector of joint positions.
+class ArmKinematics:
+    """The arm of a robot model: FK, Jacobians and frame placements for its joint positions.
 
+    ``q_min`` / ``q_max`` are the tighter of the URDF's and the robot model's position limits.
     Holds one pinocchio ``Data``, so an instance is not thread-safe; make one per thread.
     """
 
-    def __init__(self, urdf: Path | None = None) -> None:
-        self.urdf = Path(urdf) if urdf else panda_urdf_path()
+    def __init__(self, robot: RobotModel = PANDA) -> None:
+        self.robot = robot
+        self.urdf = urdf_path(robot)
         self.full = pin.buildModelFromUrdf(str(self.urdf))
-        lock = [self.full.getJointId(n) for n in FINGER_JOINTS]
+        lock = [self.full.getJointId(n) for n in robot.finger_joints]
         self.model = pin.buildReducedModel(self.full, lock, pin.neutral(self.full))
         names = tuple(self.model.names[1:])
-        if names != ARM_JOINTS:
-            raise ValueError(f"{self.urdf}: expected arm joints {ARM_JOINTS}, reduced model has {names}")
+        if names != robot.arm_joints:
+            raise ValueError(f"{self.urdf}: expected arm joints {robot.arm_joints}, reduced model has {names}")
         self.data = self.model.createData()
-        self.tcp_id = self.model.getFrameId(TCP_FRAME)
+        self.tcp_id = self.model.getFrameId(robot.tcp_frame)
         self.nq = self.model.nq
-        self.q_min = self.model.lowerPositionLimit.copy()
-        self.q_max = self.model.upperPositionLimit.copy()
+        self.q_min = np.maximum(self.model.lowerPositionLimit, robot.q_min)
+        self.q_max = np.minimum(self.model.upperPositionLimit, robot.q_max)
         self._fingers = self._finger_model()
 
     # --- frames -----------------------------------------------------------------------
@@ -123,13 +120,13 @@ class Panda:
 
     @property
     def T_joint7_tcp(self) -> np.ndarray:
-        return self.frame_in_joint(TCP_FRAME)[1]
+        return self.frame_in_joint(self.robot.tcp_frame)[1]
 
     def T_joint7_finger(self, link: str, opening: float) -> np.ndarray:
         """A finger link's frame in joint 7's frame with the fingers ``opening`` metres apart."""
         T0, axis = self._fingers[link]
         T = T0.copy()
-        T[:3, 3] += axis * (0.5 * float(np.clip(opening, 0.0, MAX_OPENING)))
+        T[:3, 3] += axis * (0.5 * self.robot.clip_opening(opening))
         return T
 
     def _finger_model(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -139,8 +136,9 @@ class Panda:
         so the mounting point and the axis are the URDF's.
         """
         data = self.full.createData()
-        j7 = self.full.getJointId("panda_joint7")
-        idx = [self.full.joints[self.full.getJointId(n)].idx_q for n in FINGER_JOINTS]
+        fingers, links = self.robot.finger_joints, self.robot.finger_links
+        j7 = self.full.getJointId(self.robot.arm_joints[-1])
+        idx = [self.full.joints[self.full.getJointId(n)].idx_q for n in fingers]
         out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         poses = []
         for half in (0.0, 0.01):
@@ -148,8 +146,8 @@ class Panda:
             q[idx] = half
             pin.framesForwardKinematics(self.full, data, q)
             Tj = data.oMi[j7].inverse()
-            poses.append({ln: (Tj * data.oMf[self.full.getFrameId(ln)]).homogeneous for ln in FINGER_LINKS})
-        for ln in FINGER_LINKS:
+            poses.append({ln: (Tj * data.oMf[self.full.getFrameId(ln)]).homogeneous for ln in links})
+        for ln in links:
             out[ln] = (poses[0][ln], (poses[1][ln][:3, 3] - poses[0][ln][:3, 3]) / 0.01)
         return out
 

@@ -1,10 +1,9 @@
-"""The Franka Emika Panda's motion limits, and the margin handloop keeps below them.
+"""The motion limits a plan keeps: a robot's published figures scaled by a margin.
 
-Source: Franka Emika, FCI documentation, "Robot and interface specifications" (the limits table
-for the Panda, https://frankaemika.github.io/docs/control_parameters.html). The joint position
-limits there are the same numbers as the ``example-robot-data`` URDF. A trajectory that exceeds
-any of these figures is rejected by the robot's controller ("joint_motion_generator_*" reflexes),
-so the planner keeps every trajectory below ``margin`` times the published limits.
+The figures come from the robot model (:class:`executive.robot_model.RobotModel`; the Panda's
+are Franka Emika's published table). A trajectory that exceeds any of them is rejected by the
+robot's controller (on the Panda the "joint_motion_generator_*" reflexes), so the planner keeps
+every trajectory below ``margin`` times the published limits.
 """
 
 from __future__ import annotations
@@ -13,15 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-# Published figures, one value per joint (rad, rad/s, rad/s^2, rad/s^3).
-Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
-Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
-DQ_MAX = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
-DDQ_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
-DDDQ_MAX = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
-# Cartesian limits of the flange: translation (m/s, m/s^2, m/s^3), rotation (rad/s, ...).
-CART_V_MAX, CART_A_MAX, CART_J_MAX = 1.7, 13.0, 6500.0
-ROT_V_MAX, ROT_A_MAX, ROT_J_MAX = 2.5, 25.0, 12500.0
+from handloop.executive.robot_model import PANDA, RobotModel
 
 
 def _arr(a: np.ndarray) -> np.ndarray:
@@ -39,15 +30,26 @@ class Limits:
 
     margin: float = 0.6
     position_margin: float = 0.05
-    q_min: np.ndarray = field(default_factory=lambda: _arr(Q_MIN))
-    q_max: np.ndarray = field(default_factory=lambda: _arr(Q_MAX))
-    dq_max_published: np.ndarray = field(default_factory=lambda: _arr(DQ_MAX))
-    ddq_max_published: np.ndarray = field(default_factory=lambda: _arr(DDQ_MAX))
-    dddq_max_published: np.ndarray = field(default_factory=lambda: _arr(DDDQ_MAX))
-    cart_v_published: float = CART_V_MAX
-    cart_a_published: float = CART_A_MAX
-    cart_j_published: float = CART_J_MAX
-    rot_v_published: float = ROT_V_MAX
+    q_min: np.ndarray = field(default_factory=lambda: _arr(PANDA.q_min))
+    q_max: np.ndarray = field(default_factory=lambda: _arr(PANDA.q_max))
+    dq_max_published: np.ndarray = field(default_factory=lambda: _arr(PANDA.dq_max))
+    ddq_max_published: np.ndarray = field(default_factory=lambda: _arr(PANDA.ddq_max))
+    dddq_max_published: np.ndarray = field(default_factory=lambda: _arr(PANDA.dddq_max))
+    cart_v_published: float = PANDA.cartesian.v
+    cart_a_published: float = PANDA.cartesian.a
+    cart_j_published: float = PANDA.cartesian.j
+    rot_v_published: float = PANDA.cartesian.rot_v
+
+    @classmethod
+    def of(cls, robot: RobotModel, margin: float = 0.6, position_margin: float = 0.05) -> "Limits":
+        """The limits of ``robot`` (the defaults are the Panda's, :data:`~executive.robot_model.PANDA`)."""
+        c = robot.cartesian
+        return cls(margin, position_margin, _arr(robot.q_min), _arr(robot.q_max), _arr(robot.dq_max),
+                   _arr(robot.ddq_max), _arr(robot.dddq_max), c.v, c.a, c.j, c.rot_v)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.q_min)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.margin <= 1.0:

@@ -20,10 +20,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from handloop.executive.robot import N_JOINTS
-
-_JOINT = np.arange(N_JOINTS)[:, None]
-
 
 @dataclass
 class JerkPieces:
@@ -48,14 +44,18 @@ class JerkPieces:
     def n_pieces(self) -> int:
         return self.p.shape[1]
 
+    @property
+    def n_joints(self) -> int:
+        return self.p.shape[0]
+
     def _lookup(self) -> tuple:
         """Piece starts of all joints in one sorted array (joint i shifted by i * span)."""
         if self._flat is None:
             span = float(self.t[0, -1] - self.t[0, 0]) + 1.0
-            off = _JOINT * span
+            off = np.arange(self.n_joints)[:, None] * span
             starts = self.t[:, :-1]
             self._flat = ((starts + off).ravel(), off, starts.ravel(), self.p.ravel(), self.v.ravel(),
-                          self.a.ravel(), self.j.ravel(), np.arange(N_JOINTS) * self.n_pieces)
+                          self.a.ravel(), self.j.ravel(), np.arange(self.n_joints) * self.n_pieces)
         return self._flat
 
     def evaluate(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -65,7 +65,7 @@ class JerkPieces:
         query = times[None, :] + off  # (7, M)
         # The last piece starting at or before each time: zero-length pieces share their start
         # with the next one and are skipped.
-        k = np.searchsorted(keys, query.ravel(), side="right").reshape(N_JOINTS, -1) - 1
+        k = np.searchsorted(keys, query.ravel(), side="right").reshape(self.n_joints, -1) - 1
         k = np.maximum(k, first[:, None])  # (times before the start evaluate the first piece)
         h = times[None, :] - starts[k]
         jk, ak, vk = j[k], a[k], v[k]
@@ -85,7 +85,7 @@ class JerkPieces:
     def cumulative_travel(self) -> np.ndarray:
         """(7, P + 1) each joint's total variation from the start to each piece boundary (cached)."""
         if self._cum is None:
-            self._cum = np.zeros((N_JOINTS, self.n_pieces + 1))
+            self._cum = np.zeros((self.n_joints, self.n_pieces + 1))
             np.cumsum(self.travel(), axis=1, out=self._cum[:, 1:])
         return self._cum
 
@@ -97,17 +97,17 @@ class JerkPieces:
         cum = self.cumulative_travel()
         times = np.minimum(np.asarray(times, float), self.t[0, -1])
         keys, off, starts, p, v, a, j, first = self._lookup()
-        k = np.searchsorted(keys, (times[None, :] + off).ravel(), side="right").reshape(N_JOINTS, -1) - 1
+        k = np.searchsorted(keys, (times[None, :] + off).ravel(), side="right").reshape(self.n_joints, -1) - 1
         k = np.maximum(k, first[:, None])
         s = np.maximum(times[None, :] - starts[k], 0.0)
         part = _travel(v[k], a[k], j[k], s)
-        return (cum.ravel()[k + _JOINT] + part).T
+        return (cum.ravel()[k + np.arange(self.n_joints)[:, None]] + part).T
 
 
 def shared(t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
            end: tuple[np.ndarray, np.ndarray, np.ndarray]) -> JerkPieces:
     """Pieces with the same boundaries ``t`` (P + 1,) for every joint; states and jerks (P, 7)."""
-    return JerkPieces(np.broadcast_to(t, (N_JOINTS, len(t))).copy(), p.T.copy(), v.T.copy(), a.T.copy(),
+    return JerkPieces(np.broadcast_to(t, (p.shape[1], len(t))).copy(), p.T.copy(), v.T.copy(), a.T.copy(),
                       j.T.copy(), end)
 
 

@@ -26,7 +26,7 @@ from handloop.executive.motion.allowed import AllowedContacts
 from handloop.executive.motion.collision import CollisionChecker, Hit, SweptMotion, PlanningScene
 from handloop.executive.motion.deviation import path_deviation, worst
 from handloop.executive.motion.ik import IKError, IKOptions, IKPath, PathIK, resample
-from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.motion.limits import Limits
 from handloop.executive.motion.timing import TimeParametrizer, TimingError
 from handloop.executive.robot import JointTrajectory, sample_times
@@ -92,11 +92,16 @@ class MotionPlan:
 
 
 class TrajectoryPlanner:
-    """Turns rule parts into time-stamped joint trajectories for one Panda."""
+    """Turns rule parts into time-stamped joint trajectories for one arm.
 
-    def __init__(self, limits: Limits = Limits(), speed: float = 1.0, ik_options: IKOptions = IKOptions(),
-                 clearance: float = 0.005, panda: Panda | None = None) -> None:
-        self.panda = panda or Panda()
+    ``panda``: the arm's kinematics (default the Panda); ``limits`` default to that arm's robot
+    model's limits, so a planner for another robot model follows its limits and home.
+    """
+
+    def __init__(self, limits: Limits | None = None, speed: float = 1.0, ik_options: IKOptions = IKOptions(),
+                 clearance: float = 0.005, panda: ArmKinematics | None = None) -> None:
+        self.panda = panda or ArmKinematics()
+        limits = limits or Limits.of(self.panda.robot)
         self.limits = limits
         self.speed = speed
         self.ik = PathIK(self.panda, limits, ik_options)

@@ -42,7 +42,7 @@ except ImportError:  # pragma: no cover - pinocchio always brings eigenpy
 from handloop.executive.motion.kinematics import pose_error
 from handloop.executive.motion.limits import Limits
 from handloop.executive.motion.piecewise import JerkPieces, shared
-from handloop.executive.robot import N_JOINTS, JointTrajectory
+from handloop.executive.robot import JointTrajectory
 
 RATE = 1000.0  # Hz, the Panda's control rate
 HEADROOM_V = 0.9  # fraction of the velocity limit the spline may use
@@ -92,10 +92,10 @@ class TimedPath:
         """
         wt, q = self.waypoint_times, self.waypoints
         if len(wt) < 2:
-            return np.zeros((0, N_JOINTS)), np.zeros(0)
+            return np.zeros((0, q.shape[1])), np.zeros(0)
         f = np.array(DEVIATION_POINTS)
         times = (wt[:-1, None] + f[None] * (wt[1:] - wt[:-1])[:, None]).ravel()
-        got = self.motion.evaluate(times)[0].reshape(len(wt) - 1, len(f), N_JOINTS)
+        got = self.motion.evaluate(times)[0].reshape(len(wt) - 1, len(f), q.shape[1])
         line = q[:-1, None] + f[None, :, None] * (q[1:] - q[:-1])[:, None]
         err = np.abs(got - line)
         pick = err.sum(axis=2).argmax(axis=1)
@@ -166,13 +166,13 @@ def _spline(t: np.ndarray, q: np.ndarray) -> _Spline:
     Vc[-1, -2], Xc[-1, -2], Xc[-1, -1] = 2.0 * inv[-1], 6.0 * inv2[-1], -6.0 * inv2[-1]  # and at the end
     M = np.concatenate([Vc[:, 1:-1], Xc[:, [e1, e2]]], axis=1)
     u = _LU(M).solve(-(Xc[:, known] @ q)) if _LU is not None else np.linalg.solve(M, -(Xc[:, known] @ q))
-    x = np.empty((K, N_JOINTS))
+    x = np.empty((K, q.shape[1]))
     x[known] = q
     x[e1], x[e2] = u[-2], u[-1]
-    V = np.zeros((K, N_JOINTS))
+    V = np.zeros((K, q.shape[1]))
     V[1:-1] = u[:-2]
     slope = (x[1:] - x[:-1]) * inv[:, None]
-    A = np.zeros((K, N_JOINTS))
+    A = np.zeros((K, q.shape[1]))
     A[:-1] = (6.0 * slope - 4.0 * V[:-1] - 2.0 * V[1:]) * inv[:, None]
     A[0] = 0.0  # zero by the first equation, up to rounding
     c3 = (V[:-1] + V[1:] - 2.0 * slope) * inv2[:, None]
@@ -184,11 +184,12 @@ class TimeParametrizer:
 
     def __init__(self, limits: Limits = Limits(), rate: float = RATE) -> None:
         self.limits = limits
+        self.n = limits.n_joints  # joints of the arm the limits are for
         self.rate = rate
         self.dt = 1.0 / rate
-        self._otg = ruckig.Ruckig(N_JOINTS, self.dt)
-        self._inp = ruckig.InputParameter(N_JOINTS)
-        self._traj = ruckig.Trajectory(N_JOINTS)
+        self._otg = ruckig.Ruckig(self.n, self.dt)
+        self._inp = ruckig.InputParameter(self.n)
+        self._traj = ruckig.Trajectory(self.n)
         inp = self._inp
         inp.max_velocity = limits.dq.tolist()
         inp.max_acceleration = limits.ddq.tolist()
@@ -261,10 +262,10 @@ class TimeParametrizer:
         start = 2 if braking else 0
         k = self.time_scale(t, q, tcp, speed, cart_peaks, sp, start if n > 2 else 0)
         inv_k = 1.0 / k
-        rest = np.zeros(N_JOINTS)
+        rest = np.zeros(self.n)
         if braking:
-            v0 = np.zeros(N_JOINTS) if dq0 is None else np.asarray(dq0, float)
-            a0 = np.zeros(N_JOINTS) if ddq0 is None else np.asarray(ddq0, float)
+            v0 = np.zeros(self.n) if dq0 is None else np.asarray(dq0, float)
+            a0 = np.zeros(self.n) if ddq0 is None else np.asarray(ddq0, float)
             goal = (q[1], rest, rest) if n == 2 else (sp.x[2], sp.V[2] * inv_k, sp.A[2] * inv_k * inv_k)
             d0, x0 = self._ruckig(0, (q[0], v0, a0), goal, (t[1] - t[0]) * k, True)
             k0 = x0.shape[2]
@@ -273,8 +274,8 @@ class TimeParametrizer:
         spline = n > 2 or not braking
         m = len(sp.knots) - 1 - start if spline else 0  # spline pieces executed
         P = k0 + m
-        tt = np.empty((N_JOINTS, P + 1))
-        C = np.empty((4, N_JOINTS, P))  # p, v, a, j per joint and piece
+        tt = np.empty((self.n, P + 1))
+        C = np.empty((4, self.n, P))  # p, v, a, j per joint and piece
         tt[:, 0] = 0.0
         if braking:
             np.cumsum(x0[:, 0], axis=1, out=tt[:, 1:k0 + 1])
@@ -327,30 +328,30 @@ class TimeParametrizer:
                     for pr in traj.profiles[0] for b in (pr.brake,)]
         else:
             rows = [(*pr.t, *pr.p[:7], *pr.v[:7], *pr.a[:7], *pr.j) for pr in traj.profiles[0]]
-        return float(traj.duration), np.array(rows).reshape(N_JOINTS, 5, -1)
+        return float(traj.duration), np.array(rows).reshape(self.n, 5, -1)
 
     def _still(self, q: np.ndarray, name: str) -> TimedPath:
-        z = np.zeros((1, N_JOINTS))
+        z = np.zeros((1, self.n))
         motion = shared(np.zeros(2), q[None], z, z, z, (q.copy(), z[0], z[0].copy()))
         return TimedPath(JointTrajectory(np.zeros(1), q[None].copy(), z, z.copy(), name), motion, np.zeros(1), 1.0,
-                         0, np.zeros((0, N_JOINTS)), q[None].copy(), np.zeros(0, int), 1)
+                         0, np.zeros((0, self.n)), q[None].copy(), np.zeros(0, int), 1)
 
     # --- stopping -----------------------------------------------------------------------
     def stop(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, name: str = "stop") -> JointTrajectory:
         """Decelerate from state (q, dq, ddq) to rest as fast as the limits allow."""
-        inp = ruckig.InputParameter(N_JOINTS)
+        inp = ruckig.InputParameter(self.n)
         inp.control_interface = ruckig.ControlInterface.Velocity
         inp.synchronization = ruckig.Synchronization.No  # each joint stops as soon as it can
         inp.duration_discretization = ruckig.DurationDiscretization.Discrete
         inp.current_position = np.asarray(q, float).tolist()
         inp.current_velocity = np.asarray(dq, float).tolist()
         inp.current_acceleration = np.asarray(ddq, float).tolist()
-        inp.target_velocity = [0.0] * N_JOINTS
-        inp.target_acceleration = [0.0] * N_JOINTS
+        inp.target_velocity = [0.0] * self.n
+        inp.target_acceleration = [0.0] * self.n
         inp.max_velocity = self.limits.dq.tolist()
         inp.max_acceleration = self.limits.ddq.tolist()
         inp.max_jerk = self.limits.dddq.tolist()
-        traj = ruckig.Trajectory(N_JOINTS)
+        traj = ruckig.Trajectory(self.n)
         try:
             self._otg.calculate(inp, traj)
         except (ruckig.RuckigError, RuntimeError) as e:
@@ -358,7 +359,7 @@ class TimeParametrizer:
         T = traj.duration
         t = np.arange(int(np.floor(T / self.dt - 1e-9)) + 1) * self.dt
         t = np.append(t, T) if T - t[-1] > 1e-9 else t  # the last sample is the state at rest
-        out = np.array([np.concatenate(traj.at_time(x)[:3]) for x in t]).reshape(len(t), 3, N_JOINTS)
+        out = np.array([np.concatenate(traj.at_time(x)[:3]) for x in t]).reshape(len(t), 3, self.n)
         return JointTrajectory(t, out[:, 0], out[:, 1], out[:, 2], name)
 
 
@@ -366,13 +367,13 @@ def _with_holds(tt: np.ndarray, C: np.ndarray, q0: np.ndarray, q1: np.ndarray, b
                 fp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pieces with a rest of ``before`` s at ``q0`` first and of ``after`` s at ``q1`` last."""
     if before > 0.0:
-        still = np.zeros((4, N_JOINTS, 1))
+        still = np.zeros((4, C.shape[1], 1))
         still[0, :, 0] = q0
-        tt = np.concatenate([np.zeros((N_JOINTS, 1)), tt + before], axis=1)
+        tt = np.concatenate([np.zeros((C.shape[1], 1)), tt + before], axis=1)
         C = np.concatenate([still, C], axis=2)
         fp = fp + 1
     if after > 0.0:
-        still = np.zeros((4, N_JOINTS, 1))
+        still = np.zeros((4, C.shape[1], 1))
         still[0, :, 0] = q1
         tt = np.concatenate([tt, tt[:, -1:] + after], axis=1)
         C = np.concatenate([C, still], axis=2)
