@@ -174,11 +174,11 @@ def test_coarse_waypoints_take_more_newton_steps_and_stay_within_bounds(panda):
 def test_a_hand_turn_is_interpolated_along_the_geodesic_at_any_rate(panda, ik, peak_deg_s):
     """Waypoints between path samples are rotations (never a blend of matrices), so a plain
     90 deg turn on the spot is planned whatever its speed (105-114 deg/s used to be refused)."""
-    T0 = panda.fk(HOME)
+    T0 = panda.fk(PANDA.home)
     duration = 1.875 * 90.0 / peak_deg_s  # a minimum-jerk turn peaks at 1.875 x its mean rate
     t, T = line(T0, g.transform(g.rot_z(np.pi / 2) @ T0[:3, :3], T0[:3, 3]), duration, rate=100.0)
     w = resample(t, T, ik.opt)
     R = w.T[:, :3, :3]
     assert np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max() < 1e-9
-    res = ik.solve(w.t, w.T, HOME)
+    res = ik.solve(w.t, w.T, PANDA.home)
     assert res.ori_err.max() < 0.1 * ORI_TOL

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from handloop.executive import steps
-from handloop.executive.motion.allowed import GRIPPER_BODIES, allowed_contacts
+from handloop.executive.motion.allowed import GRIPPER, allowed_contacts
 from handloop.executive.nodes import default_registry
 from handloop.executive.rules import PI_GROUPS, RULES, STEP_FRAME, STEPS, rule, rule_table
 from handloop.executive.steps import STEP_CLASSES, StepNode
@@ -44,7 +44,7 @@ def test_a_step_node_class_must_carry_its_rules_name():
 
 def test_allowed_contacts_come_from_the_table():
     a = allowed_contacts("pickup", "src", "snk", "b1")
-    assert a.pairs == {(b, "b1") for b in GRIPPER_BODIES} | {("held", "src/floor")}
+    assert a.pairs == {(GRIPPER, "b1"), ("held", "src/floor")}
     assert allowed_contacts("approach", "src", "snk", None).pairs == frozenset()  # no object: nothing to touch
     with pytest.raises(ValueError, match="one of the ten steps"):
         rule("dance")
