@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handloop.executive.motion.allowed import GRIPPER_BODIES, AllowedContacts
+from handloop.executive.motion.allowed import GRIPPER, AllowedContacts
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.ik import IKError
 from handloop.executive.motion.planner import TrajectoryPlanner
@@ -120,7 +120,7 @@ def reachable(task: str, placement: Placement, skill, planner: TrajectoryPlanner
     """Whether the placement's entry and grasp poses are reachable with clearance (see the module doc)."""
     scene = scene_for(task, None, placement.source, placement.sink)
     obstacles = PlanningScene.from_scene(scene)
-    world = planner.collision.compile(obstacles, AllowedContacts(frozenset((b, BLOCK) for b in GRIPPER_BODIES)))
+    world = planner.collision.compile(obstacles, AllowedContacts(frozenset({(GRIPPER, BLOCK)})))
     for frame, cid in (("source", SOURCE), ("sink", SINK)):
         c = scene.container(cid)
         q = None
