@@ -74,6 +74,12 @@ def _print(d: dict[str, Any], res: LearnResult) -> None:
         else:
             detail = "no mark"
         print(f"    {b.step:<12} used {b.source:<5} {detail}")
+    measured = [b for b in res.segmentation.boundaries if b.offset_s is not None and b.source != "event"]
+    if measured:
+        worst = max(measured, key=lambda b: abs(b.offset_s))
+        within = sum(abs(b.offset_s) <= 0.2 for b in measured)
+        print(f"    automatic within 0.2 s of the mark on {within} of {len(measured)} marked rules; "
+              f"worst {worst.step} {worst.offset_s:+.2f} s")
     base = d["baseline"]
     print(f"  baseline: skill {d['baseline_id']} (unsegmented, one DMP pair), {base['samples']} samples, "
           f"{base['duration_s']:.2f} s, err {base['error_mm']:.2f} mm {base['error_deg']:.2f} deg")

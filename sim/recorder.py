@@ -3,8 +3,10 @@
 A teleoperated demonstration records the robot, not the teacher's hand: the TCP pose as the
 sim's forward kinematics gives it for the measured joints, the joints themselves, the measured
 finger opening and the commanded one, every :data:`RATE_HZ` (250 Hz, above the format's 100 Hz
-minimum). The teacher's buttons are recorded as they are pressed: segment marks (a rule starts
-now) and gripper events (grasp, release). At the end the task description and the source and
+minimum; a teacher's style may ask for 100 Hz-1 kHz, with uneven sampling intervals as a real
+driver's time stamps have). The teacher's buttons are recorded as they are pressed: segment
+marks (a rule starts now; a teacher who does not press them still lets the recorder keep the
+rules' time spans for the success check) and gripper events (grasp, release). At the end the task description and the source and
 sink poses are taken from the scene the demonstration happened in, and everything goes into
 a :class:`skills.demonstration.Demonstration` (format: ``docs/demonstration.md``).
 
@@ -27,11 +29,22 @@ RATE_HZ = 250.0
 
 
 class Recorder:
-    """Samples ``sim`` at ``rate_hz`` of sim time; call :meth:`on_step` after every physics step."""
+    """Samples ``sim`` at ``rate_hz`` of sim time; call :meth:`on_step` after every physics step.
 
-    def __init__(self, sim: SimRobot, rate_hz: float = RATE_HZ) -> None:
+    With ``jitter`` > 0 every sampling interval is the period times a factor drawn from
+    1 +- ``jitter`` (seeded by ``seed``), never shorter than one physics step. With ``marks``
+    false the segment marks are kept for :meth:`intervals` but not written into the demonstration.
+    """
+
+    def __init__(self, sim: SimRobot, rate_hz: float = RATE_HZ, jitter: float = 0.0, seed: int = 0,
+                 marks: bool = True) -> None:
+        if not 100.0 <= rate_hz <= 1000.0 or not 0.0 <= jitter < 1.0:
+            raise ValueError(f"Recorder: rate_hz must be 100-1000 Hz and jitter in [0, 1), got {rate_hz}, {jitter}")
         self.sim = sim
         self.period = 1.0 / rate_hz
+        self.jitter = jitter
+        self.write_marks = marks
+        self._rng = np.random.default_rng([seed, 0x2EC0])
         self.gripper_command = sim.gripper_width()  # the opening the gripper was last told to reach
         self._rec = DemonstrationRecorder()
         self._next = sim.time
@@ -53,12 +66,16 @@ class Recorder:
         # Half a physics step of slack: sim time is a float sum of 1 ms steps.
         if t + 0.5 * self.sim.model.opt.timestep >= self._next + self.period:
             self._next += self.period
+            if self.jitter > 0:
+                # Uneven intervals: the next instant is drawn around its nominal place.
+                self._next += self.period * float(self._rng.uniform(-self.jitter, self.jitter))
             self.sample()
 
     # --- the teacher's buttons -------------------------------------------------------------
     def mark(self, step: str) -> None:
         """The segment-mark button: rule ``step`` starts now."""
-        self._rec.mark(self.sim.time, step)
+        if self.write_marks:
+            self._rec.mark(self.sim.time, step)
         self._marks.append((self.sim.time, step))
 
     def event(self, t: float, kind: EventKind, width: float, force: float = 0.0) -> None:

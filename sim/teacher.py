@@ -11,6 +11,9 @@ input marks where a rule starts (section 3.3). This module plays that person in 
 - **How** is human: every reach takes a slightly different time (seeded), follows a skewed
   minimum-jerk profile and, in free space, a slightly bowed path; the teacher pauses after
   pressing a mark and before grasping, and the hand trembles (:class:`sim.teleop.Tremor`).
+  How fast, how shaky, how it enters a container, turns and places the grasp, carries and lets
+  go of the block, how it is sampled and whether it presses the marks at all is the teacher's
+  :class:`~sim.styles.Style` (``scripted``, the teacher of the paper's experiments, by default).
 - **The buttons**: the gripper button grasps with force (block, lid handle) or opens; the mark
   button is pressed at the start of each rule in the paper's order (``executive.rules.STEPS``),
   only the rules the task has. Pickup starts at the grasp, leave at the release.
@@ -41,6 +44,8 @@ from handloop.sim.judge import Verdict, judge
 from handloop.sim.observe import observe
 from handloop.sim.recorder import Recorder
 from handloop.sim.robot import SimClock, SimRobot
+from handloop.sim.styles import SCRIPTED, Style
+from handloop.sim.styles import style as named_style
 from handloop.sim.teleop import CONTROL_DT, DifferentialIK, Reach, Teleop, Tremor, human_progress
 from handloop.skills.demonstration import Demonstration
 
@@ -51,11 +56,9 @@ OPEN_WIDTH = panda.MAX_WIDTH
 
 # --- the teacher's choices ------------------------------------------------------------------
 WALL_CLEARANCE = 0.0045  # m: the hand's underside stays this far above crate walls while grasping
-LIFT_CLEARANCE = 0.03  # m: a lifted block's underside clears the walls by this ...
 LID_LIFT_CLEARANCE = 0.08  # m: ... or this, out of or into a box (its open lid stands beside the path)
 LID_SWING = 0.2  # m: the move between boxes swings up and over by this much
 ABOVE = 0.10  # m: the hand comes to a stop this far above where it will grasp or place
-PLACE_DROP = 0.002  # m: the block is let go this far above the sink's floor
 BLOCK_FORCE = 20.0  # N per finger on the block
 HANDLE_FORCE = 15.0  # N per finger on a lid handle
 SHELF_TILT = np.radians(45.0)  # the hand points into the shelf tilted this far down
@@ -78,9 +81,10 @@ EDGE_RISE = 0.03  # m: ... and this much higher
 EDGE_LEAN = np.radians(15.0)  # the hand leans over an open lid's top edge by this much ...
 OFF_LEAN = np.radians(10.0)  # ... and this much just off the handle of an open lid
 HANDLE_FACE_GAP = 0.005  # m: extra distance from an open lid's face when sliding along it
-PEAK_SPEED = 0.35  # m/s: the teacher's hand is never faster than this (minimum-jerk peak)
-PEAK_TURN = np.radians(60.0)  # rad/s: ... nor turns faster
-JOINT_PACE = 0.4  # fraction of the joints' speed limits the teacher's pace stays under
+# (How fast the hand moves and turns, how it trembles, pauses, enters, grasps and lets go, and
+# how high it carries the block, is the teacher's style: sim.styles.)
+BIG_TURN = np.radians(150.0)  # a hand turn beyond this is made in two reaches, the way the wrist can go
+OVERSHOOT_MAX = 0.04  # m: the longest overshoot of a free move
 GRIPPER_TIMEOUT = 3.0  # s
 FOLLOW_TOLERANCE = 0.003  # m: the robot's command lags the hand by less than this after a move
 FOLLOW_ANGLE = np.radians(1.5)
@@ -158,22 +162,27 @@ Step = Union[MoveTo, LidArc, Pause, Mark, Grasp, Open]
 # --- the teacher as a person ----------------------------------------------------------------
 @dataclass
 class Person:
-    """Human variability, drawn from one seed: durations, speed profiles, bows and pauses."""
+    """Human variability, drawn from one seed: durations, speed profiles, bows and pauses,
+    within the ranges of the teacher's :class:`~sim.styles.Style`."""
 
     rng: np.random.Generator
+    style: Style = SCRIPTED
     tremor: Tremor = field(init=False)
 
     def __post_init__(self) -> None:
-        self.tremor = Tremor(self.rng)
+        st = self.style
+        self.tremor = Tremor(self.rng, amplitude=st.tremor_mm / 1000.0, angle=np.radians(st.tremor_deg),
+                             f_lo=st.tremor_hz[0], f_hi=st.tremor_hz[1])
 
     def seconds(self, nominal: float) -> float:
         return nominal * float(self.rng.uniform(0.85, 1.2))
 
     def skew(self) -> float:
-        return float(self.rng.uniform(0.8, 1.25))
+        return float(self.rng.uniform(*self.style.skew))
 
     def pause(self, nominal: float) -> float:
-        return nominal * float(self.rng.uniform(0.7, 1.4))
+        lo, hi = self.style.pause_limits
+        return float(np.clip(nominal * self.style.pause_scale * float(self.rng.uniform(0.7, 1.4)), lo, hi))
 
     def bow(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
         """A sweeping move bulges up and a little sideways: a few percent of its length."""
@@ -222,8 +231,34 @@ def wall_top(container: ContainerSpec) -> float:
     return container.floor_z + container.inner[2]
 
 
-def _clearance(container: ContainerSpec) -> float:
-    return LID_LIFT_CLEARANCE if container.has_lid else LIFT_CLEARANCE
+def _clearance(container: ContainerSpec, style: Style) -> float:
+    return max(LID_LIFT_CLEARANCE, style.lift_clearance) if container.has_lid else style.lift_clearance
+
+
+@dataclass(frozen=True)
+class Choices:
+    """What one teacher of a style chose for this demonstration (drawn once from its own seed):
+    where on the block it grasps and which way it leans into the containers."""
+
+    style: Style = SCRIPTED
+    grasp_offset: tuple[float, float] = (0.0, 0.0)  # m, in the block's plane (container x, y)
+    entry_sign: float = 1.0  # the slanted descent comes from +x or -x of the hand
+
+    @classmethod
+    def draw(cls, style: Style, seed: int) -> Choices:
+        rng = np.random.default_rng([seed, 0xC401])
+        a = float(rng.uniform(0.0, 2 * np.pi))
+        r = style.grasp_offset_mm / 1000.0 * float(np.sqrt(rng.uniform(0.25, 1.0)))
+        return cls(style, (r * np.cos(a), r * np.sin(a)), float(rng.choice([-1.0, 1.0])))
+
+
+def _entry(T: np.ndarray, height: float, choices: Choices) -> np.ndarray:
+    """The pose ``height`` above ``T`` from which a descent to ``T`` leans by the style's entry
+    angle, along the hand's x axis (the fingers straddle the block along its y)."""
+    out = _up(T, height)
+    lean = np.tan(np.radians(choices.style.entry_deg))
+    out[:3, 3] += choices.entry_sign * lean * height * T[:3, 0] * np.array([1.0, 1.0, 0.0])
+    return out
 
 
 def grasp_height(container: ContainerSpec, block: BlockSpec) -> float:
@@ -240,6 +275,7 @@ class Pick:
 
     steps: list[Step]
     T_block_tcp: np.ndarray  # the grasp: the TCP in the frame of the block (as it stood)
+    yaw: float = 0.0  # rad: how far the hand is turned about the vertical against the block's own yaw
 
 
 def _block_pose(container: ContainerSpec, block: BlockSpec) -> np.ndarray:
@@ -254,27 +290,29 @@ def _held(block: BlockSpec, T_block_tcp: np.ndarray, R: np.ndarray) -> tuple[np.
     return (R @ (T_tcp_block[:3, :3] @ corners.T + T_tcp_block[:3, 3:4])).T, R @ T_tcp_block[:3, 3]
 
 
-def pick_from_above(source: ContainerSpec, block: BlockSpec) -> Pick:
+def pick_from_above(source: ContainerSpec, block: BlockSpec, choices: Choices = Choices()) -> Pick:
     """Approach and pickup from a crate or an open box: down around the block, lift it clear."""
     x, y, yaw = block.offset
-    R = hand_down(source, yaw)
+    R = hand_down(source, yaw + np.radians(choices.style.grasp_yaw_deg))
     z = grasp_height(source, block)
-    grasp = _in(source, R, np.array([x, y, z]))
-    lift = source.inner[2] + _clearance(source)  # the block's underside rises from the floor to above the walls
+    dx, dy = choices.grasp_offset
+    grasp = _in(source, R, np.array([x + dx, y + dy, z]))
+    lift = source.inner[2] + _clearance(source, choices.style)  # the block's underside rises from the floor to above the walls
     return Pick([
         Mark("approach"), Pause(0.3),
-        MoveTo(_up(grasp, ABOVE), 1.8, free=True, what="above the block"),
+        MoveTo(_entry(grasp, ABOVE, choices), 1.8, free=True, what="above the block"),
         MoveTo(grasp, 1.1, what="down around the block"),
         Pause(0.55),
         Mark("pickup"), Grasp(block.size[1], BLOCK_FORCE, block.id), Pause(0.25),
         MoveTo(_up(grasp, lift), 1.0, what="lift clear of the walls"),
-    ], g.inverse(_block_pose(source, block)) @ grasp)
+    ], g.inverse(_block_pose(source, block)) @ grasp, np.radians(choices.style.grasp_yaw_deg))
 
 
-def pick_from_shelf(shelf: ContainerSpec, block: BlockSpec) -> Pick:
+def pick_from_shelf(shelf: ContainerSpec, block: BlockSpec, choices: Choices = Choices()) -> Pick:
     """Approach and pickup from a shelf: in at block height, grasp, lift over the lip, pull out."""
     R = hand_into_shelf(shelf)
     x, y, _ = block.offset
+    y += choices.grasp_offset[1]  # across the shelf; in and out is the inset's business
     z = shelf.floor_z + block.size[2] / 2 + SHELF_GRIP_ABOVE_CENTRE
     front = -(shelf.inner[0] / 2 + shelf.wall)
     grasp = _in(shelf, R, np.array([x - SHELF_INSET, y, z]))
@@ -305,23 +343,26 @@ def pick_from_shelf(shelf: ContainerSpec, block: BlockSpec) -> Pick:
     ], T_block_tcp)
 
 
-def place_into(sink: ContainerSpec, block: BlockSpec, T_block_tcp: np.ndarray, over: float = 0.0) -> list[Step]:
+def place_into(sink: ContainerSpec, block: BlockSpec, T_block_tcp: np.ndarray, over: float = 0.0,
+               choices: Choices = Choices(), yaw: float = 0.0) -> list[Step]:
     """Move, placedown and leave into a crate or an open box.
 
     Over the sink's middle the hand points down (turned as the block stood in the source) and
     still holds the block as it grasped it; it goes down until the block's lowest corner is
-    :data:`PLACE_DROP` above the floor, or the hand just above the walls. A block taken from the
+    the style's ``release_drop`` above the floor, or the hand just above the walls. A block taken from the
     shelf with the leaning hand hangs tilted then: let go, it tips onto its face, as a person's
     would. ``over``: the move swings up by this much and comes down onto the sink (a cubic
-    curve) instead of a plain bowed sweep.
+    curve) instead of a plain bowed sweep. ``yaw``: the hand stays turned this far against the
+    block (as it grasped it).
     """
-    R = hand_down(sink, block.offset[2])
+    R = hand_down(sink, block.offset[2] + yaw)
     held, centre = _held(block, T_block_tcp, R)
-    z_floor = sink.floor_z + PLACE_DROP - held[:, 2].min()  # TCP height (sink frame) putting the corner there
+    drop = choices.style.release_drop
+    z_floor = sink.floor_z + drop - held[:, 2].min()  # TCP height (sink frame) putting the corner there
     z_walls = wall_top(sink) + WALL_CLEARANCE - HAND_BELOW_TCP
     place = _in(sink, R, np.array([0.0, 0.0, max(z_floor, z_walls)]))
     place[:2, 3] -= centre[:2]  # the block's centre, not the TCP, over the sink's middle
-    above = _up(place, wall_top(sink) + _clearance(sink) + 0.02 - (sink.floor_z + PLACE_DROP))
+    above = _entry(place, wall_top(sink) + _clearance(sink, choices.style) + 0.02 - (sink.floor_z + drop), choices)
     return [
         Mark("move"), Pause(0.2),
         MoveTo(above, 2.0, free=True, rise=over, drop=over, what="across to above the sink"),
@@ -432,7 +473,8 @@ def swing_lid(box: ContainerSpec, angle_now: Callable[[], float], to: float, mar
     return steps
 
 
-def script(task: str, scene: Scene, T_home: np.ndarray, lid_angle: Callable[[str], float]) -> list[Step]:
+def script(task: str, scene: Scene, T_home: np.ndarray, lid_angle: Callable[[str], float],
+           choices: Choices = Choices()) -> list[Step]:
     """Everything the teacher does for one task kind, from the HOME pose back to it."""
     if task not in TASK_KINDS:
         raise TeachError(f"the scripted teacher knows no task {task!r} (tasks: {', '.join(TASK_KINDS)})")
@@ -442,12 +484,13 @@ def script(task: str, scene: Scene, T_home: np.ndarray, lid_angle: Callable[[str
         steps += swing_lid(sink, lambda: lid_angle(SINK), LID_OPEN_ANGLE, "pre_sink")
         steps += swing_lid(source, lambda: lid_angle(SOURCE), LID_OPEN_ANGLE, "pre_source")
     if source.kind == "shelf":
-        pick = pick_from_shelf(source, block)
+        pick = pick_from_shelf(source, block, choices)
     else:
-        pick = pick_from_above(source, block)
+        pick = pick_from_above(source, block, choices)
     steps += pick.steps
     # Between two boxes the open lids stand beside the way: the block goes up and over.
-    steps += place_into(sink, block, pick.T_block_tcp, over=LID_SWING if source.has_lid or sink.has_lid else 0.0)
+    steps += place_into(sink, block, pick.T_block_tcp, over=LID_SWING if source.has_lid or sink.has_lid else 0.0,
+                        choices=choices, yaw=pick.yaw)
     if task == "box_to_box":
         steps += swing_lid(sink, lambda: lid_angle(SINK), LID_SHUT_ANGLE, "post_sink")
         steps += swing_lid(source, lambda: lid_angle(SOURCE), LID_SHUT_ANGLE, "post_source")
@@ -459,10 +502,12 @@ def script(task: str, scene: Scene, T_home: np.ndarray, lid_angle: Callable[[str
 class Teacher:
     """Performs a script in the sim through teleoperation while the recorder writes it down."""
 
-    def __init__(self, sim: SimRobot, person: Person, progress: Callable[[str], None] | None = None) -> None:
+    def __init__(self, sim: SimRobot, person: Person, progress: Callable[[str], None] | None = None,
+                 seed: int = 0) -> None:
         self.sim, self.person, self.progress = sim, person, progress
+        self.style = person.style
         self.clock = SimClock(sim)
-        self.recorder = Recorder(sim)
+        self.recorder = Recorder(sim, self.style.rate_hz, self.style.jitter, seed=seed, marks=self.style.marks)
         self.ik = DifferentialIK(sim.model)
         self.teleop = Teleop(sim, self.clock, self.ik, person.tremor, on_step=self.recorder.on_step)
         self.step = "start"
@@ -499,8 +544,43 @@ class Teacher:
             c2 = p1 + [0.0, 0.0, s.drop] if s.drop > 0 else p1 + (p0 - p1) / 3
             controls = (c1, c2)
         bow = self.person.bow(p0, p1) if s.free and controls is None else np.zeros(3)
-        shape = Reach(T0, T1, 1.0, 1.0, bow, controls)
-        path = shape.positions(np.linspace(0.0, 1.0, 50))
+        turn = float(g.quat_angle(g.matrix_to_quat(T0[:3, :3]), g.matrix_to_quat(T1[:3, :3])))
+        if turn > BIG_TURN:
+            # A half turn is ambiguous along the geodesic: the teacher turns the wrist the way it
+            # can go (joint 7 away from its limits), in two reaches.
+            T_mid = self._half_turn(T0, T1)
+            self._reach(T0, T_mid, s.seconds / 2, np.zeros(3), None, s.what)
+            self._reach(T_mid, T1, s.seconds / 2, np.zeros(3), None, s.what)
+            return
+        over = None
+        length = float(np.linalg.norm(p1 - p0))
+        if s.free and controls is None and self.style.overshoot > 0 and length > 0.05:
+            # Overshoot and correct: past the goal along the way there, and back onto it.
+            over = (p1 - p0) / length * (min(OVERSHOOT_MAX, self.style.overshoot * length) + 0.1 * length)
+        self._reach(T0, T1, s.seconds, bow, controls, s.what, over)
+
+    def _half_turn(self, T0: np.ndarray, T1: np.ndarray) -> np.ndarray:
+        """Halfway (position and rotation) between two poses a half turn apart, on the side
+        the arm reaches with joint 7 furthest from its limits."""
+        q0 = g.matrix_to_quat(T0[:3, :3])
+        turn = g.quat_log(g.quat_mul(g.matrix_to_quat(T1[:3, :3]), g.quat_conj(q0)))
+        angle = float(np.linalg.norm(turn))
+        axis = turn / angle
+        best, margin = None, -np.inf
+        for sign in (1.0, -1.0):
+            w = axis * sign * (angle if sign > 0 else angle - 2 * np.pi) / 2  # the short and the long way round
+            T = g.pose_to_transform(0.5 * (T0[:3, 3] + T1[:3, 3]), g.quat_mul(g.quat_exp(w), q0))
+            q, err = self.ik.solve(self.teleop.q_cmd, T, iterations=400, tol=1e-4)
+            m = float(np.min(np.minimum(q - self.ik.q_lo, self.ik.q_hi - q))) - 10.0 * err
+            if m > margin:
+                best, margin = T, m
+        assert best is not None
+        return best
+
+    def _reach(self, T0: np.ndarray, T1: np.ndarray, nominal: float, bow: np.ndarray,
+               controls: tuple[np.ndarray, np.ndarray] | None, what: str, overshoot: np.ndarray | None = None) -> None:
+        st = self.style
+        path = Reach(T0, T1, 1.0, 1.0, bow, controls, overshoot).positions(np.linspace(0.0, 1.0, 50))
         length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
         turn = float(g.quat_angle(g.matrix_to_quat(T0[:3, :3]), g.matrix_to_quat(T1[:3, :3])))
         # A minimum-jerk move peaks at 1.875 times its mean speed. Where the arm has to turn its
@@ -508,14 +588,15 @@ class Teacher:
         # the robot, slows down too.
         q_goal, _ = self.ik.solve(self.teleop.q_cmd, T1, iterations=400, tol=1e-4)
         joints = float(np.max(np.abs(q_goal - self.teleop.q_cmd) / self.ik.dq_step)) * CONTROL_DT
-        seconds = max(s.seconds, 1.875 * length / PEAK_SPEED, 1.875 * turn / PEAK_TURN, 1.875 * joints / JOINT_PACE)
-        self.teleop.follow_reach(Reach(T0, T1, self.person.seconds(seconds), self.person.skew(), bow, controls))
-        self._catch_up(s.what)
+        seconds = max(nominal * st.tempo, 1.875 * length / st.peak_speed,
+                      1.875 * turn / np.radians(st.peak_turn_deg), 1.875 * joints / st.joint_pace)
+        self.teleop.follow_reach(Reach(T0, T1, self.person.seconds(seconds), self.person.skew(), bow, controls, overshoot))
+        self._catch_up(what)
 
     def _arc(self, s: LidArc) -> None:
         box = self.sim.scene.container(s.container)
         a0 = self.lid_angle(s.container)
-        duration = self.person.seconds(s.seconds)
+        duration = self.person.seconds(s.seconds * self.style.tempo)
         n = max(1, int(round(duration / CONTROL_DT)))
         angles = a0 + human_progress(CONTROL_DT * np.arange(1, n + 1), duration, self.person.skew()) * (s.angle - a0)
         # The grip point circles the hinge axis (y of the hinge frame); the hand keeps its
@@ -595,32 +676,41 @@ def check_success(teacher: Teacher, task: str, scene: Scene) -> Verdict:
     return verdict
 
 
-def demonstrate(task: str, config: int = 1, seed: int = 0, progress: Callable[[str], None] | None = None) -> Lesson:
+def demonstrate(task: str, config: int = 1, seed: int = 0, progress: Callable[[str], None] | None = None,
+                style: Style | str = SCRIPTED) -> Lesson:
     """Let the scripted teacher demonstrate ``task`` in configuration ``config``; see :func:`teach`."""
     wall0 = time.perf_counter()
+    st = style if isinstance(style, Style) else named_style(style, seed)
     scene = scene_for(task, config)
     sim = SimRobot.from_scene(scene)
-    teacher = Teacher(sim, Person(np.random.default_rng(seed)), progress)
-    teacher.perform(script(task, scene, teacher.teleop.target.copy(), teacher.lid_angle))
+    teacher = Teacher(sim, Person(np.random.default_rng(seed), st), progress, seed=seed)
+    choices = Choices.draw(st, seed)
+    teacher.perform(script(task, scene, teacher.teleop.target.copy(), teacher.lid_angle, choices))
     # The script ends with the hand resting at home: the block has long come to rest.
     verdict = check_success(teacher, task, scene)
     metadata = {
-        "teacher": "scripted", "seed": int(seed), "config": int(config),
+        "teacher": "scripted", "style": st.name, "style_parameters": st.parameters(), "seed": int(seed), "config": int(config),
+        "grasp_offset_mm": [round(1000.0 * v, 2) for v in choices.grasp_offset],
         "judged": {"success": True, "block_position": [round(float(v), 4) for v in verdict.block_pose[:3, 3]]},
         "wall_s": round(time.perf_counter() - wall0, 2),
     }
+    if not st.marks:
+        # Not segment marks (the teacher did not press them): where they would have been, for
+        # measuring automatic segmentation against them.
+        metadata["unpressed_marks"] = [[round(t, 4), step] for t, step in teacher.recorder.marks]
     return Lesson(teacher.recorder.finish(task, scene, metadata), sim, scene, verdict)
 
 
 def teach(task: str, config: int = 1, seed: int = 0, out: Path | str | None = None,
-          progress: Callable[[str], None] | None = None) -> Demonstration:
+          progress: Callable[[str], None] | None = None, style: Style | str = SCRIPTED) -> Demonstration:
     """Demonstrate ``task`` once in configuration ``config`` and return the recorded demonstration.
 
-    The teacher's human timing and tremor come from ``seed``. With ``out`` the demonstration is
+    ``style`` is the teacher (:mod:`sim.styles`: a name, ``random``, or a :class:`Style`); its
+    human timing, tremor and choices come from ``seed``. With ``out`` the demonstration is
     also saved there. ``progress`` receives one short message per rule as the teacher marks it.
     Raises :class:`TeachError` if the demonstration did not succeed in the sim.
     """
-    demo = demonstrate(task, config, seed, progress).demo
+    demo = demonstrate(task, config, seed, progress, style).demo
     if out is not None:
         demo.save(out)
     return demo

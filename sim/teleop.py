@@ -58,7 +58,10 @@ class Reach:
     follows a straight line bulging by ``bow`` (a world vector, m) at mid-way, as a human arm's
     sweeping moves do (zero for precise moves in tight places), or, if ``controls`` are given,
     the cubic Bezier curve from ``T0`` to ``T1`` with those two inner control points (for moves
-    that must swing around something). The orientation turns along the geodesic.
+    that must swing around something). ``overshoot`` (a world vector, m) carries the hand past
+    the goal late in the move and back onto it in one movement, without stopping out there
+    (the hand runs past the goal by about ``|overshoot| - 0.1 x`` the move's length). The
+    orientation turns along the geodesic.
     """
 
     T0: np.ndarray
@@ -67,6 +70,7 @@ class Reach:
     skew: float = 1.0
     bow: np.ndarray = field(default_factory=lambda: np.zeros(3))
     controls: tuple[np.ndarray, np.ndarray] | None = None
+    overshoot: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.duration <= 0:
@@ -81,7 +85,11 @@ class Reach:
         s = np.asarray(s, float)[:, None]
         p0, p1 = self.T0[:3, 3], self.T1[:3, 3]
         if self.controls is None:
-            return (1 - s) * p0 + s * p1 + np.sin(np.pi * s) * np.asarray(self.bow)
+            out = (1 - s) * p0 + s * p1 + np.sin(np.pi * s) * np.asarray(self.bow)
+            if self.overshoot is not None:
+                # A late bump, s^9 (1 - s), peaking at s = 0.9 with height 1.
+                out = out + (s**9 * (1 - s) / (0.9**9 * 0.1)) * np.asarray(self.overshoot)
+            return out
         c1, c2 = (np.asarray(c, float) for c in self.controls)
         u = 1 - s
         return u**3 * p0 + 3 * u * u * s * c1 + 3 * u * s * s * c2 + s**3 * p1

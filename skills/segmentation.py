@@ -17,10 +17,11 @@ from typing import Literal, Union
 
 import numpy as np
 
-from handloop.executive.geometry import quat_conj, quat_log, quat_mul
+from handloop.executive.geometry import quat_angle, quat_conj, quat_log, quat_mul
 from handloop.executive.rules import STEP_FRAME, STEPS, Frame
 
 from .demonstration import Demonstration, GripperEvent
+from .shape import SIGMA_S
 
 TASK_RULES: dict[str, tuple[str, ...]] = {
     "crate_to_crate": ("approach", "pickup", "move", "placedown", "leave", "safemove"),
@@ -33,10 +34,31 @@ ANGULAR_WEIGHT = 0.1
 """Metres per radian when TCP rotation counts towards speed (a lid arc turns more than it moves)."""
 
 SMOOTH_S = 0.05
-"""Gaussian smoothing (s) of the TCP path before its speed is taken: removes hand tremor (> 5 Hz)."""
+"""Gaussian smoothing (s) of the TCP path before its speed is taken (half gain at 3.7 Hz: a pause
+of a tenth of a second between two fast reaches still shows; the tremor left in the speed is
+what the rest threshold's noise floor below is for)."""
 
 REST_FRACTION = 0.05
-"""Speed below this fraction of the demonstration's peak speed (and below 2 cm/s) counts as rest."""
+"""Speed below this fraction of the demonstration's peak speed (and below 2 cm/s) starts a rest,
+or below twice the speed measured while the teacher holds still at the start (the tremor's
+noise floor in the speed, :data:`FLOOR_S`), if that is higher ..."""
+
+FLOOR_S = 0.25
+"""The first this many seconds of a demonstration: the teacher holds still (at most 1 cm/s counts)."""
+
+REST_HYSTERESIS = 2.0
+"""... and only a speed above this many times that threshold ends it: a slow start that flickers
+around the threshold is one rest, then one motion."""
+
+MIN_REST_S = 0.05
+"""A rest shorter than this is no rest (the hand reversing, a brief hesitation)."""
+
+LONGEST_SHARE = 0.7
+"""Motions this close to the longest (as a fraction of it) count as long as the longest."""
+
+MIN_MOTION_M = 0.003
+"""Two rests separated by a motion displacing the TCP's shape (:mod:`skills.shape`) by less than
+this (a tremor burst, a nudge) are one rest."""
 
 EDGE_REST_S = 0.25
 """Leading and trailing rest kept at the start of the first and end of the last rule."""
@@ -144,12 +166,14 @@ class _Features:
 
     speed: np.ndarray  # smoothed TCP speed (N,), m/s (rotation weighted by ANGULAR_WEIGHT)
     rest: np.ndarray  # (N,) bool
-    runs: list[tuple[int, int]]  # maximal rest intervals [a, b] inclusive
-    candidates: list[int]  # pronounced speed minima / rest midpoints, sorted
+    runs: list[tuple[int, int]]  # rest intervals [a, b] inclusive (hysteresis, minimum durations)
+    candidates: list[int]  # where rests begin (a motion has come to rest), sorted
+    minima: list[int]  # pronounced speed minima without rest (slow-downs), sorted
+    trailing: int | None  # where the rest at the end of the recording begins
 
 
 def _speed(demo: Demonstration) -> np.ndarray:
-    """TCP speed of the tremor-filtered demonstration, rotation counted via ANGULAR_WEIGHT."""
+    """TCP speed of the smoothed demonstration, rotation counted via ANGULAR_WEIGHT."""
     smooth = demo.smoothed(SMOOTH_S)
     t = demo.t
     v = np.linalg.norm(np.gradient(smooth.position, t, axis=0), axis=1)
@@ -167,13 +191,48 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist()))
 
 
+def _rest_runs(demo: Demonstration, speed: np.ndarray, shape: np.ndarray) -> list[tuple[int, int]]:
+    """Rest intervals with hysteresis and minimum durations.
+
+    A rest begins where the speed falls below the rest threshold and lasts while it stays
+    below :data:`REST_HYSTERESIS` times that; rests separated by a motion that displaces the
+    TCP's ``shape`` (N, 3) by less than :data:`MIN_MOTION_M` are joined, and rests shorter than
+    :data:`MIN_REST_S` are dropped.
+    """
+    lead = speed[: max(2, demo.index_at(demo.t[0] + FLOOR_S))]
+    floor = min(float(np.median(lead)), 0.01)
+    low = max(min(REST_FRACTION * float(speed.max()), 0.02), 2.0 * floor)
+    runs: list[tuple[int, int]] = []
+    below_low = speed < low
+    for a, b in _runs(speed < REST_HYSTERESIS * low):
+        inside = np.flatnonzero(below_low[a : b + 1])
+        if len(inside):
+            runs.append((a + int(inside[0]), b))
+    t, p = demo.t, shape
+    joined: list[tuple[int, int]] = []
+    for a, b in runs:
+        if joined:
+            a0, b0 = joined[-1]
+            if float(np.linalg.norm(p[a] - p[b0])) < MIN_MOTION_M:
+                joined[-1] = (a0, b)
+                continue
+        joined.append((a, b))
+    return [(a, b) for a, b in joined if t[b] - t[a] >= MIN_REST_S or a == 0 or b == len(t) - 1]
+
+
 def _features(demo: Demonstration) -> _Features:
     speed = _speed(demo)
-    peak = float(speed.max())
-    rest = speed < min(REST_FRACTION * peak, 0.02)
-    runs = _runs(rest)
+    shape = demo.smoothed(SIGMA_S).position
+    runs = _rest_runs(demo, speed, shape)
+    trailing = runs[-1][0] if runs and np.linalg.norm(shape[-1] - shape[runs[-1][1]]) < MIN_MOTION_M else None
+    rest = np.zeros(len(speed), bool)
+    for a, b in runs:
+        rest[a : b + 1] = True
     rate = demo.rate_hz
-    candidates = [(a + b) // 2 for a, b in runs]
+    # A rule starts where the previous motion has come to rest: that is when the teacher, done
+    # with one rule, presses the next one's mark (the pause that follows belongs to the new rule).
+    candidates = [a for a, _ in runs if a > 0]
+    minima: list[int] = []
     # Slow-downs that do not come to rest: a local minimum well below the motion on both sides.
     half = max(1, int(0.25 * rate))
     wide = max(2, int(1.0 * rate))
@@ -186,8 +245,8 @@ def _features(demo: Demonstration) -> _Features:
         left = speed[max(0, i - wide) : i].max(initial=0.0)
         right = speed[i + 1 : i + 1 + wide].max(initial=0.0)
         if speed[i] < 0.35 * min(left, right):
-            candidates.append(int(i))
-    return _Features(speed, rest, runs, sorted(set(candidates)))
+            minima.append(int(i))
+    return _Features(speed, rest, runs, sorted(set(candidates)), sorted(set(minima)), trailing)
 
 
 # ---------------------------------------------------------------- events and their roles
@@ -272,14 +331,48 @@ def _dwell(f: _Features, i: int, rate: float) -> tuple[int, int]:
     return i, i
 
 
+def _inside(f: _Features, lo: int, hi: int) -> list[int]:
+    """Candidates strictly between ``lo`` and ``hi``: where rests begin, or else (a teacher who
+    does not stop between two rules) the pronounced slow-downs."""
+    rests = [c for c in f.candidates if lo < c < hi and c != f.trailing]
+    return rests or [c for c in f.minima if lo < c < hi]
+
+
 def _first_candidate(f: _Features, lo: int, hi: int) -> int | None:
-    inside = [c for c in f.candidates if lo < c < hi]
+    inside = _inside(f, lo, hi)
     return inside[0] if inside else None
 
 
 def _last_candidate(f: _Features, lo: int, hi: int) -> int | None:
-    inside = [c for c in f.candidates if lo < c < hi]
+    inside = _inside(f, lo, hi)
     return inside[-1] if inside else None
+
+
+def _before_longest(demo: Demonstration, f: _Features, lo: int, hi: int) -> int | None:
+    """The start of the rest, between ``lo`` and ``hi``, from which the longest motion sets out.
+
+    Between two rules at different places the teacher retreats from the one (perhaps in
+    several short moves, each ending in a brief rest), rests after marking the next rule, and
+    travels to the other place: the rule boundary is the rest before that travel. A motion's
+    length is the TCP's displacement plus :data:`ANGULAR_WEIGHT` times its turn, from the end of
+    the rest to the start of the next; a travel made in parts (a half turn of the wrist in two)
+    counts from its first part: the earliest motion within :data:`LONGEST_SHARE` of the longest.
+    """
+    runs = [(a, b) for a, b in f.runs if lo < a < hi and a != f.trailing]  # (the trailing rest ends the last rule)
+    if not runs:
+        return None
+    later = [a for a, _ in f.runs if a > lo] + [hi]
+    p, q = demo.position, demo.quaternion
+
+    def travel(run: tuple[int, int]) -> float:
+        b = run[1]
+        stop = min([x for x in later if x > b] + [hi])
+        turn = float(quat_angle(q[b], q[stop]))
+        return float(np.linalg.norm(p[stop] - p[b])) + ANGULAR_WEIGHT * turn
+
+    lengths = [travel(r) for r in runs]
+    best = max(lengths)
+    return next(r[0] for r, length in zip(runs, lengths) if length >= LONGEST_SHARE * best)
 
 
 def _first_of(*options: int | None) -> int | None:
@@ -308,7 +401,10 @@ def _auto_boundaries(demo: Demonstration, steps: tuple[str, ...], ev: _Events, f
                 f"{'before the object grasp' if step.startswith('pre') else 'after the object release'} "
                 f"suggest a {step} rule, which {demo.task.kind} does not have"
             )
-    dwell = [_dwell(f, i, rate) for i in ev.index]
+    # The rest around each event, extended to when the fingers are done (a tremor burst may cut
+    # the measured rest short while they still move).
+    dwell = [(a, max(b, fingers_done(demo, i, e))) for (a, b), i, e in
+             zip((_dwell(f, i, rate) for i in ev.index), ev.index, ev.events)]
     g_idx, r_idx = ev.index[ev.grasp], ev.index[ev.release]
     between = slice(g_idx, r_idx)
     peak = g_idx + int(np.argmax(f.speed[between])) if r_idx > g_idx else g_idx
@@ -344,7 +440,7 @@ def _auto_boundaries(demo: Demonstration, steps: tuple[str, ...], ev: _Events, f
             # A rule after a frame-bound rule starts once that rule's retreat has come to rest.
             lo = last_events(prev)
             hi = first_events(step)
-            c = _first_of(_first_candidate(f, lo, hi), _slowest(f, lo, hi))
+            c = _first_of(_before_longest(demo, f, lo, hi), _first_candidate(f, lo, hi), _slowest(f, lo, hi))
             if c is None:
                 raise SegmentationError(f"auto-segmentation: no motion between {prev} and {step} (samples {lo}..{hi})")
             out[step] = c
@@ -364,8 +460,8 @@ def _marked_boundaries(demo: Demonstration, steps: tuple[str, ...]) -> dict[str,
 
 def _end_index(demo: Demonstration, f: _Features) -> int:
     n = len(demo.t)
-    if f.runs and f.runs[-1][1] == n - 1:
-        return min(n - 1, f.runs[-1][0] + int(EDGE_REST_S * demo.rate_hz))
+    if f.trailing is not None:
+        return min(n - 1, f.trailing + int(EDGE_REST_S * demo.rate_hz))
     return n - 1
 
 

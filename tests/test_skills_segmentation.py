@@ -60,8 +60,9 @@ def test_automatic_boundaries_land_near_the_true_ones(kind: str, seed: int):
         true_index = demo.index_at(truth[b.step])
         offset_s = abs(demo.t[b.index] - demo.t[true_index])
         offset_mm = np.linalg.norm(demo.position[b.index] - demo.position[true_index]) * 1000.0
-        # Rule starts lie in the teacher's pauses; the estimate is the pause's middle.
-        assert offset_s < 0.4 and offset_mm < 5.0, (b.step, offset_s, offset_mm)
+        # Rule starts lie in the teacher's pauses (0.4-0.6 s); the estimate is where the pause
+        # begins, the true start (this synthetic teacher's) where it ends.
+        assert offset_s < 0.8 and offset_mm < 5.0, (b.step, offset_s, offset_mm)
 
 
 def test_offsets_between_automatic_and_marked_boundaries_are_reported():
@@ -73,7 +74,7 @@ def test_offsets_between_automatic_and_marked_boundaries_are_reported():
         assert b.source == "mark" and b.marked is not None and b.auto is not None
         assert b.offset_samples == b.auto - b.marked
         assert b.offset_mm == pytest.approx(np.linalg.norm(demo.position[b.auto] - demo.position[b.marked]) * 1000)
-        assert abs(b.offset_samples) < 40 and b.offset_mm < 5.0
+        assert abs(b.offset_samples) < 80 and b.offset_mm < 5.0  # marks pressed at the pause's end
     assert by_step["pickup"].source == "event" and by_step["pickup"].offset_samples is None
 
 
@@ -120,3 +121,36 @@ def test_wrong_rules_for_the_task_kind_are_rejected_automatically():
     as_crate = Demonstration(**{**demo.__dict__, "task": type(demo.task)(**{**demo.task.__dict__, "kind": "crate_to_crate"})})
     with pytest.raises(SegmentationError, match="suggest a pre_sink rule, which crate_to_crate does not have"):
         segment(as_crate)
+
+
+def _slow_start_retreat(demo, creep_s: float = 0.5, creep_speed: float = 0.015) -> tuple[np.ndarray, int]:
+    """Leave's retreat of ``demo`` re-timed as a careful teacher's: it creeps off the block at
+    about the rest threshold's speed, flickering around it, before it speeds up. Returns the
+    retreat's end position and the sample where the retreat begins."""
+    release = next(e for e in demo.events if e.kind == "release")
+    i = demo.index_at(release.t)
+    z = demo.position[:, 2]
+    a = i + int(np.argmax(z[i:] > z[i] + 1e-4)) - 1
+    top = demo.T_world_sink[2, 3] + 0.25  # the synthetic teacher's retreat ends 25 cm above the sink
+    b = a + int(np.argmax(z[a:] >= top - 2e-4))
+    p0, p1 = demo.position[a].copy(), demo.position[b].copy()
+    t = demo.t[a : b + 1] - demo.t[a]
+    creep = np.minimum(t, creep_s)
+    # Speed flickers at 4 Hz between 0.2 and 1.8 times the creep speed.
+    up = creep_speed * (creep + 0.8 / (2 * np.pi * 4) * (1 - np.cos(2 * np.pi * 4 * creep)))
+    rest_len = np.linalg.norm(p1 - p0) - up[-1]
+    u = np.clip((t - creep_s) / (t[-1] - creep_s), 0.0, 1.0)
+    z_new = up + rest_len * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    d = (p1 - p0) / np.linalg.norm(p1 - p0)
+    demo.position[a : b + 1] = p0 + z_new[:, None] * d
+    return p1, a
+
+
+def test_a_slow_start_of_the_retreat_is_one_rest_then_one_motion():
+    """A careful teacher lifts off slowly, the speed flickering around the rest threshold: the
+    automatic safemove must start where leave's retreat has ended, not a few mm into it."""
+    demo = make_demo("crate_to_crate", tremor_mm=0.1, seed=4, marks=False)
+    end, _ = _slow_start_retreat(demo)
+    seg = segment(demo)
+    safemove = next(b for b in seg.boundaries if b.step == "safemove")
+    assert np.linalg.norm(demo.position[safemove.index] - end) < 2e-3

@@ -1,0 +1,96 @@
+"""Teacher styles: a family of teachers beyond the scripted one, each judged by physics."""
+
+from __future__ import annotations
+
+import argparse
+import copy
+
+import numpy as np
+import pytest
+
+from handloop.cli import teach as teach_command
+from handloop.sim.configurations import scene_for
+from handloop.sim.recorder import Recorder
+from handloop.sim.robot import SimRobot
+from handloop.sim.styles import RANGES, STYLES, random_style, style
+from handloop.sim.teacher import demonstrate
+from handloop.skills.learn import learn
+from handloop.skills.segmentation import TASK_RULES, segment
+
+
+def test_random_styles_are_seeded_and_within_their_ranges():
+    assert random_style(3) == random_style(3) and random_style(3) != random_style(4)
+    for seed in range(40):
+        st = random_style(seed)
+        for name, (lo, hi) in RANGES.items():
+            if name != "pause_lo":
+                assert lo <= getattr(st, name) <= hi, (seed, name)
+        assert 3.0 <= st.tremor_hz[0] < st.tremor_hz[1] <= 8.0
+        assert 0.1 <= st.pause_limits[0] <= st.pause_limits[1] <= 1.0
+        assert st.grasp_yaw_deg in (0.0, 90.0, 180.0)
+    assert {random_style(s).marks for s in range(40)} == {True, False}
+    with pytest.raises(KeyError, match="no teacher style 'shaky'"):
+        style("shaky")
+
+
+def test_teach_command_offers_every_style():
+    parser = argparse.ArgumentParser()
+    teach_command.add_arguments(parser)
+    for name in [*STYLES, "random"]:
+        assert parser.parse_args(["--task", "crate_to_crate", "--out", "x.json", "--style", name]).style == name
+    assert parser.parse_args(["--task", "crate_to_crate", "--out", "x.json"]).style == "scripted"
+
+
+def test_recorder_samples_unevenly_and_can_keep_marks_out_of_the_demonstration():
+    scene = scene_for("crate_to_crate")
+    sim = SimRobot.from_scene(scene)
+    rec = Recorder(sim, rate_hz=400.0, jitter=0.3, seed=2, marks=False)
+    rec.mark("approach")
+    for _ in range(1000):
+        sim.step()
+        rec.on_step(sim.time)
+    demo = rec.finish("crate_to_crate", scene)
+    step = np.diff(demo.t)
+    assert step.min() >= 0.001 - 1e-9 and step.max() > 1.5 * step.min()  # uneven time stamps
+    assert 300.0 <= demo.rate_hz <= 500.0
+    assert demo.marks == [] and [s for _, s in rec.marks] == ["approach"]  # kept for the success check
+    with pytest.raises(ValueError, match="rate_hz"):
+        Recorder(sim, rate_hz=2000.0)
+
+
+@pytest.fixture(scope="module")
+def fast():
+    """The other teleoperation driver of issue 15: fast, trembling, grasp turned 90 deg, diagonal."""
+    return demonstrate("crate_to_crate", config=1, seed=0, style="fast_tremor")
+
+
+def test_a_fast_trembling_teacher_succeeds_and_demonstrates_its_style(fast):
+    demo = fast.demo
+    assert fast.verdict.success
+    assert demo.metadata["style"] == "fast_tremor" and demo.metadata["style_parameters"]["peak_speed"] == 0.95
+    assert demo.rate_hz == pytest.approx(500.0, rel=0.05) and np.diff(demo.t).std() > 1e-5
+    assert [m.step for m in demo.marks] == list(TASK_RULES["crate_to_crate"])
+    # The grasp: the hand turned 90 deg about the vertical against the block (and the source).
+    i = demo.index_at(demo.events[0].t)
+    R = demo.tcp()[i, :3, :3]
+    yaw = np.degrees(np.arctan2(R[1, 0], R[0, 0]) - np.arctan2(demo.T_world_source[1, 0], demo.T_world_source[0, 0]))
+    assert min(abs((yaw - a + 180) % 360 - 180) for a in (90.0, -90.0)) < 3.0
+    # Faster than the scripted teacher's 0.35 m/s: the TCP's shape reaches well beyond it.
+    v = np.linalg.norm(np.diff(demo.smoothed(0.05).position, axis=0), axis=1) / np.diff(demo.t)
+    assert v.max() > 0.6
+
+
+def test_a_fast_trembling_teacher_is_segmented_within_a_fifth_of_a_second_of_its_marks(fast):
+    seg = segment(fast.demo, auto=True)
+    for b in seg.boundaries:
+        if b.step != "approach":  # the first rule's mark lies in the opening rest (see docs/skills.md)
+            assert abs(b.offset_s) <= 0.2, (b.step, b.offset_s)
+
+
+def test_without_marks_the_teacher_keeps_where_they_would_have_been(fast):
+    demo = copy.copy(fast.demo)
+    demo.marks = []
+    res = learn(demo)
+    assert res.segmentation.method == "auto"
+    assert res.skill.steps == list(TASK_RULES["crate_to_crate"])
+    assert "unpressed_marks" not in fast.demo.metadata  # this teacher pressed them
