@@ -57,6 +57,10 @@ class Observe(py_trees.behaviour.Behaviour):
                 world.set_located(cid, False)
                 problems.append(f"{cid} {e.status.replace('_', ' ') if e else 'not seen'}" + (f" ({e.reason})" if e and e.reason else ""))
                 continue
+            if not np.all(np.isfinite(e.pose)):  # a broken estimate must not move a container
+                world.set_located(cid, False)
+                problems.append(f"{cid} rejected (pose {tuple(e.pose)} is not finite)")
+                continue
             world.containers[cid].T_world = g.planar(*e.pose)
             world.set_located(cid, True)
         world.update_derived()

@@ -26,6 +26,7 @@ from typing import Literal, Mapping
 import numpy as np
 
 from handloop.executive import geometry as g
+from handloop.executive.input_limits import parse_json, read_limited
 
 ContainerKind = Literal["crate", "shelf", "box"]
 KINDS: tuple[str, ...] = ("crate", "shelf", "box")
@@ -340,10 +341,7 @@ class Scene:
 
     @classmethod
     def load(cls, path: str | Path) -> "Scene":
-        try:
-            d = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as e:
-            raise SceneError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+        d = parse_json(read_limited(path, "MAX_SMALL_JSON_BYTES", SceneError), SceneError, str(path))
         return cls.from_dict(d, where=str(path))
 
 

@@ -87,3 +87,20 @@ def test_the_sim_robot_refuses_a_nan_trajectory():
     assert sim.status().arm is not Action.RUNNING
     sim.step(200)
     assert np.abs(sim.joint_positions() - q0).max() < 1e-3  # nothing was taken up: the arm holds still
+
+
+def test_a_non_finite_camera_estimate_leaves_the_container_not_located():
+    from types import SimpleNamespace
+
+    from handloop.executive.observe import Observe
+
+    cell = Cell()
+    before = cell.world.containers["crate_a"].T_world.copy()
+    estimate = SimpleNamespace(id="crate_a", status="located", pose=(0.5, float("nan"), 0.0), reason="")
+    cell.ctx.services["perception"] = SimpleNamespace(locate=lambda: [estimate])
+    node = Observe(cell.args("Observe", source="crate_a"))
+    node.tick_once()
+    assert node.status == Status.FAILURE
+    assert "crate_a rejected (pose (0.5, nan, 0.0) is not finite)" in node.feedback_message
+    assert not cell.world.containers["crate_a"].located
+    assert np.array_equal(cell.world.containers["crate_a"].T_world, before)

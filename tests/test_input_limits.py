@@ -290,3 +290,14 @@ def test_limits_are_documented():
     assert len(names) >= 10
     for name in names:
         assert f"`{name}`" in doc, name
+
+
+def test_a_scene_file_is_read_within_the_limits(tmp_path: Path):
+    from handloop.executive.scene import SceneError, Scene
+
+    path = tmp_path / "scene.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(SceneError, match="scene.json: JSON nested .*the limit is MAX_JSON_DEPTH"):
+        Scene.load(path)
+    with pytest.raises(SceneError, match="absent.json: cannot read: no such file"):
+        Scene.load(tmp_path / "absent.json")
