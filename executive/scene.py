@@ -9,11 +9,8 @@ Frames. World = robot base, z up, table top at z = 0. A container's frame sits a
 its footprint on the table, z up, x pointing from its front (the side a robot reaches in from)
 to its back. Every part below is an axis-aligned box in its container's frame.
 
-Container kinds:
-- ``crate``: an open box; blocks stand on its floor and are taken out from above.
-- ``shelf``: one compartment on a solid base, open at the front (-x), with a board above and a
-  low lip at the front edge, so a block must be lifted over the lip and pulled out.
-- ``box``: a crate with a lid hinged along its back top edge and a handle tab on the lid's front.
+What a container of each kind is made of (crate, shelf, box) comes from the registry of
+container kinds, :mod:`executive.container_kinds`.
 """
 
 from __future__ import annotations
@@ -21,15 +18,14 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal, Mapping
+from typing import Mapping
 
 import numpy as np
 
 from handloop.executive import geometry as g
+from handloop.executive.container_kinds import KINDS, ContainerKind, UnknownKind, container_kind
 from handloop.executive.input_limits import parse_json, read_limited
 
-ContainerKind = Literal["crate", "shelf", "box"]
-KINDS: tuple[str, ...] = ("crate", "shelf", "box")
 TAB_THICKNESS = 0.003
 FORMAT = "handloop.scene"
 VERSION = 1
@@ -77,7 +73,7 @@ class ContainerSpec:
     """
 
     id: str
-    kind: ContainerKind
+    kind: str  # a name in the registry of container kinds
     pose: tuple[float, float, float]  # x, y (m), yaw (rad) on the table
     inner: tuple[float, float, float] = (0.20, 0.16, 0.08)  # length x, width y, height z (m)
     wall: float = 0.008
@@ -86,6 +82,17 @@ class ContainerSpec:
     capacity: int = 1
     tab: float = 0.12  # depth of the flat marker tab at the back (+x), lying on the table; 0: none
     markers: list[MarkerSpec] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        try:
+            container_kind(self.kind)
+        except UnknownKind as e:
+            raise SceneError(f"container {self.id!r}: {e}") from None
+
+    @property
+    def kind_entry(self) -> ContainerKind:
+        """This container's entry in the registry of container kinds."""
+        return container_kind(self.kind)
 
     @property
     def T_world(self) -> np.ndarray:
@@ -100,30 +107,15 @@ class ContainerSpec:
     @property
     def outer(self) -> tuple[float, float, float]:
         """Outer half extents (x, y) and total height of the static body (without lid)."""
-        l, w, h = self.inner
-        return (l / 2 + self.wall, w / 2 + self.wall, self.floor_z + h + (self.wall if self.kind == "shelf" else 0.0))
+        l, w, _ = self.inner
+        top = max(T[2, 3] + half[2] for _, half, T, _ in self.kind_entry.body(self))
+        return (l / 2 + self.wall, w / 2 + self.wall, float(top))
 
     def parts(self) -> list[BoxPart]:
-        """The static parts in the container frame (the lid of a box is :meth:`lid_parts`)."""
-        l, w, h = self.inner
-        t = self.wall
-        z0 = self.floor_z
-        ox, oy = l / 2 + t, w / 2 + t
+        """The static parts in the container frame (a lid is :meth:`lid_parts`)."""
+        parts = [BoxPart(f"{self.id}/{n}", half, T, role) for n, half, T, role in self.kind_entry.body(self)]
+        ox, oy = self.inner[0] / 2 + self.wall, self.inner[1] / 2 + self.wall
         name = self.id
-        parts = [
-            BoxPart(f"{name}/floor", (ox, oy, t / 2), g.transform(p=[0, 0, self.elevation + t / 2]), "floor"),
-            BoxPart(f"{name}/wall_left", (ox, t / 2, h / 2), g.transform(p=[0, oy - t / 2, z0 + h / 2]), "wall"),
-            BoxPart(f"{name}/wall_right", (ox, t / 2, h / 2), g.transform(p=[0, -oy + t / 2, z0 + h / 2]), "wall"),
-            BoxPart(f"{name}/wall_back", (t / 2, w / 2, h / 2), g.transform(p=[ox - t / 2, 0, z0 + h / 2]), "wall"),
-        ]
-        if self.kind in ("crate", "box"):
-            parts.append(BoxPart(f"{name}/wall_front", (t / 2, w / 2, h / 2), g.transform(p=[-ox + t / 2, 0, z0 + h / 2]), "wall"))
-        else:  # shelf: open front with a lip, a board above, a solid base below
-            parts.append(BoxPart(f"{name}/board", (ox, oy, t / 2), g.transform(p=[0, 0, z0 + h + t / 2]), "board"))
-            if self.lip > 0:
-                parts.append(BoxPart(f"{name}/lip", (t / 2, w / 2, self.lip / 2), g.transform(p=[-ox + t / 2, 0, z0 + self.lip / 2]), "lip"))
-            if self.elevation > 0:
-                parts.append(BoxPart(f"{name}/base", (ox, oy, self.elevation / 2), g.transform(p=[0, 0, self.elevation / 2]), "base"))
         if self.tab > 0:
             # A plate on the table behind the container: the camera sees it past the walls.
             parts.append(BoxPart(f"{name}/tab", (self.tab / 2, oy, TAB_THICKNESS / 2), g.transform(p=[ox + self.tab / 2, 0, TAB_THICKNESS / 2]), "tab"))
@@ -134,10 +126,10 @@ class ContainerSpec:
         l, w, h = self.inner
         return g.transform(p=[l / 2 + self.wall + self.tab / 2, 0.0, TAB_THICKNESS])
 
-    # --- the lid of a box -------------------------------------------------------------
+    # --- the lid (kinds that have one) --------------------------------------------------
     @property
     def has_lid(self) -> bool:
-        return self.kind == "box"
+        return self.kind_entry.has_lid
 
     @property
     def T_hinge(self) -> np.ndarray:
@@ -151,14 +143,8 @@ class ContainerSpec:
 
     def lid_parts(self) -> list[BoxPart]:
         """Lid plate and handle, in the hinge frame (lid closed: angle 0)."""
-        if not self.has_lid:
-            return []
-        l, w, h = self.inner
-        t = self.wall
-        ox, oy = l / 2 + t, w / 2 + t
-        plate = BoxPart(f"{self.id}/lid", (ox, oy, t / 2), g.transform(p=[-ox, 0, t / 2]), "lid")
-        handle = BoxPart(f"{self.id}/handle", (0.005, 0.03, 0.015), g.transform(p=[-2 * ox + 0.02, 0, t + 0.015]), "handle")
-        return [plate, handle]
+        lid = self.kind_entry.lid
+        return [] if lid is None else [BoxPart(f"{self.id}/{n}", half, T, role) for n, half, T, role in lid(self)]
 
     def T_hinge_lid(self, angle: float) -> np.ndarray:
         """The lid's frame in the hinge frame at a lid angle (rad, 0 = closed)."""

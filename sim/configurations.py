@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from handloop.executive.container_kinds import UnknownKind, container_kind
 from handloop.executive.perception.layout import default_markers
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
 
@@ -47,15 +48,6 @@ TASK_KINDS: dict[str, tuple[str, str]] = {
     "box_to_box": ("box", "box"),
 }
 
-# Crates and boxes: walls 6 cm high so the Panda hand (20.4 cm across its fingers' axis, longer
-# than the crate) stays above the walls while its pads hold a 4 cm block.
-CRATE_INNER = (0.20, 0.16, 0.06)
-SHELF_INNER = (0.20, 0.26, 0.14)
-SHELF_ELEVATION = 0.10
-SHELF_LIP = 0.015
-# In the shelf the block stands near the front, so the fingers reach it over the lip while the
-# hand stays in front of the shelf; it must be lifted over the lip before it comes out.
-SHELF_BLOCK_OFFSET = (-0.072, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -100,15 +92,14 @@ def configuration(number: int) -> Configuration:
 
 
 def container(cid: str, kind: str, pose: Pose, first_marker: int) -> ContainerSpec:
-    """A source or sink of a kind at a pose (x, y, yaw_deg), with its markers placed."""
+    """A source or sink of a kind at a pose (x, y, yaw_deg), with its kind's standard dimensions
+    (:mod:`executive.container_kinds`) and its markers placed."""
     x, y, yaw_deg = pose
-    yaw = float(np.radians(yaw_deg))
-    if kind == "shelf":
-        c = ContainerSpec(cid, "shelf", (x, y, yaw), inner=SHELF_INNER, elevation=SHELF_ELEVATION, lip=SHELF_LIP)
-    elif kind in ("crate", "box"):
-        c = ContainerSpec(cid, kind, (x, y, yaw), inner=CRATE_INNER)
-    else:
-        raise SceneError(f"unknown container kind {kind!r}")
+    try:
+        k = container_kind(kind)
+    except UnknownKind as e:
+        raise SceneError(str(e)) from None
+    c = ContainerSpec(cid, kind, (x, y, float(np.radians(yaw_deg))), inner=k.inner, elevation=k.elevation, lip=k.lip)
     return replace(c, markers=default_markers(c, first_marker))
 
 
@@ -126,8 +117,7 @@ def scene_for(task: str, config: int | None = None, source_pose: Pose | None = N
     src_kind, snk_kind = TASK_KINDS[task]
     source = container(SOURCE, src_kind, src_pose, SOURCE_FIRST_MARKER)
     sink = container(SINK, snk_kind, snk_pose, SINK_FIRST_MARKER)
-    offset = SHELF_BLOCK_OFFSET if src_kind == "shelf" else (0.0, 0.0, 0.0)
-    block = BlockSpec(BLOCK, inside=SOURCE, offset=offset)
+    block = BlockSpec(BLOCK, inside=SOURCE, offset=container_kind(src_kind).block_offset)
     return Scene([source, sink], [block])
 
 

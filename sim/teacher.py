@@ -343,6 +343,11 @@ def pick_from_shelf(shelf: ContainerSpec, block: BlockSpec, choices: Choices = C
     ], T_block_tcp)
 
 
+PICKS: dict[str, Callable[..., Pick]] = {"pick_from_above": pick_from_above, "pick_from_shelf": pick_from_shelf}
+"""The teacher's routines for taking a block out, by the name a container kind's registry entry
+gives (``executive.container_kinds.ContainerKind.teacher``)."""
+
+
 def place_into(sink: ContainerSpec, block: BlockSpec, T_block_tcp: np.ndarray, over: float = 0.0,
                choices: Choices = Choices(), yaw: float = 0.0) -> list[Step]:
     """Move, placedown and leave into a crate or an open box.
@@ -483,10 +488,7 @@ def script(task: str, scene: Scene, T_home: np.ndarray, lid_angle: Callable[[str
     if task == "box_to_box":
         steps += swing_lid(sink, lambda: lid_angle(SINK), LID_OPEN_ANGLE, "pre_sink")
         steps += swing_lid(source, lambda: lid_angle(SOURCE), LID_OPEN_ANGLE, "pre_source")
-    if source.kind == "shelf":
-        pick = pick_from_shelf(source, block, choices)
-    else:
-        pick = pick_from_above(source, block, choices)
+    pick = PICKS[source.kind_entry.teacher](source, block, choices)
     steps += pick.steps
     # Between two boxes the open lids stand beside the way: the block goes up and over.
     steps += place_into(sink, block, pick.T_block_tcp, over=LID_SWING if source.has_lid or sink.has_lid else 0.0,

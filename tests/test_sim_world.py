@@ -4,6 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from handloop.executive.container_kinds import container_kind
 from handloop.executive.scene import BlockSpec
 from handloop.sim import configurations as cfg
 from handloop.sim.builder import LID_OPEN_MAX, lid_body
@@ -30,7 +31,7 @@ def test_block_rests_stable_on_the_raised_shelf_floor():
     sim.step(1000)
     p1 = observe(sim).blocks[cfg.BLOCK][:3, 3]
     assert np.linalg.norm(p1 - p0) < 5e-4
-    assert p1[2] == pytest.approx(cfg.SHELF_ELEVATION + 0.008 + 0.02, abs=1e-3)
+    assert p1[2] == pytest.approx(container_kind("shelf").elevation + 0.008 + 0.02, abs=1e-3)
 
 
 def _push_handle(sim: SimRobot, cid: str, force: float, until) -> None:

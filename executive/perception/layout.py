@@ -1,14 +1,16 @@
-"""Where the ArUco markers sit on each kind of container.
+"""Where the ArUco markers sit on each kind of container (its registry entry's ``markers``).
 
 Two markers per container, side by side across its width, face up, the printed image's "up"
 pointing to the container's back (+x), so one board of 8 corners fixes the container's planar
 pose and the pair checks each other (a marker printed upside down contradicts its neighbour).
 
-- crate and box: on the marker tab, the flat plate on the table behind the back wall. Nothing
-  stands on it and the robot never reaches there, so neither the arm nor a block covers it.
-- shelf: on top of the shelf's board. The shelf is 26 cm tall, and an overhead camera looking
-  at the tab behind it would see the tab's near half hidden by the back wall at many turns; the
-  top board is in plain view from above and nearer the camera (larger in the image).
+- ``"tab"`` (crate and box): on the marker tab, the flat plate on the table behind the back
+  wall. Nothing stands on it and the robot never reaches there, so neither the arm nor a block
+  covers it.
+- ``"top"`` (shelf): on top of the shelf's board. The shelf is 26 cm tall, and an overhead
+  camera looking at the tab behind it would see the tab's near half hidden by the back wall at
+  many turns; the top board is in plain view from above and nearer the camera (larger in the
+  image).
 
 Marker size: the largest multiple of 5 mm whose print (black square plus a one-cell white quiet
 zone, :data:`QUIET_CELLS`) fits the surface with two markers across. On the default tab (8 cm
@@ -51,7 +53,7 @@ def marker_surface(container: ContainerSpec) -> tuple[np.ndarray, float, float] 
     """(frame on the surface's centre, depth along x, width along y) that carries the markers."""
     l, w, h = container.inner
     oy = w / 2 + container.wall
-    if container.kind == "shelf":
+    if container.kind_entry.markers == "top":
         ox = l / 2 + container.wall
         return g.transform(p=[0.0, 0.0, container.outer[2]]), 2 * ox, 2 * oy
     if container.tab <= 0:
@@ -70,7 +72,8 @@ def default_markers(container: ContainerSpec, first_id: int) -> list[MarkerSpec]
     # black square is wider than its printed quiet zone alone.
     ratio = (CELLS + 2 * QUIET_CELLS) / CELLS
     fit = min(depth - 2 * GAP, (width - 3 * GAP) / 2) / ratio
-    if container.kind != "shelf":
+    on_tab = container.kind_entry.markers == "tab"
+    if on_tab:
         # Behind a wall the black square must start WALL_CLEARANCE wall heights from it:
         # depth - GAP - print + quiet zone = depth - GAP - size * (CELLS + QUIET_CELLS) / CELLS.
         fit = min(fit, (depth - GAP - WALL_CLEARANCE * _wall_height(container)) * CELLS / (CELLS + QUIET_CELLS))
@@ -81,5 +84,5 @@ def default_markers(container: ContainerSpec, first_id: int) -> list[MarkerSpec]
     d = width / 2 - GAP - printed_size(size) / 2
     # On a tab, as far back from the wall as it allows: the wall hides a strip of the tab next
     # to it from a camera that looks over the container.
-    back = depth / 2 - GAP - printed_size(size) / 2 if container.kind != "shelf" else 0.0
+    back = depth / 2 - GAP - printed_size(size) / 2 if on_tab else 0.0
     return [MarkerSpec(first_id + i, float(size), T_surface @ g.transform(_R_FACE_UP, [back, s * d, 0.0])) for i, s in enumerate((1, -1))]
