@@ -37,8 +37,9 @@ class RobotModel:
 
     ``urdf`` is a path inside example-robot-data's ``share/example-robot-data`` folder, or an
     absolute path. Joint limits are the manufacturer's published figures (the planner keeps a
-    margin below them, :class:`executive.motion.limits.Limits`). ``reach`` is the radius (m)
-    around the base's z axis within which the TCP can work: placements beyond it are refused.
+    margin below them, :class:`executive.motion.limits.Limits`). ``reach`` is the radius (m) of
+    the sphere around ``shoulder`` (a point in the base frame) within which the TCP can work:
+    containers beyond it are refused (:mod:`executive.placement`).
     """
 
     name: str
@@ -58,6 +59,7 @@ class RobotModel:
     dddq_max: np.ndarray
     cartesian: CartesianLimits
     reach: float
+    shoulder: tuple[float, float, float]
 
     def __post_init__(self) -> None:
         n = len(self.arm_joints)
@@ -122,5 +124,6 @@ PANDA = RobotModel(
     ddq_max=np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]),
     dddq_max=np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]),
     cartesian=CartesianLimits(v=1.7, a=13.0, j=6500.0, rot_v=2.5),
-    reach=0.855,  # the datasheet's maximum reach
+    reach=0.855,  # the datasheet's maximum reach, measured from the shoulder (joint 2's axis)
+    shoulder=(0.0, 0.0, 0.333),
 )

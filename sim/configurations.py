@@ -20,6 +20,7 @@ import numpy as np
 
 from handloop.executive.container_kinds import UnknownKind, container_kind
 from handloop.executive.perception.layout import default_markers
+from handloop.executive.placement import check_placement
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
 
 TASKS: tuple[str, ...] = ("crate_to_crate", "shelf_to_crate", "box_to_box")
@@ -107,7 +108,9 @@ def scene_for(task: str, config: int | None = None, source_pose: Pose | None = N
     """The scene of a task kind in configuration ``config`` (default 1).
 
     ``source_pose`` / ``sink_pose`` (x, y, yaw_deg) replace the configuration's placement of
-    that container, as ``--source-pose`` / ``--sink-pose`` do on the command line.
+    that container, as ``--source-pose`` / ``--sink-pose`` do on the command line. A placement a
+    run cannot start from (off the table, out of reach, overlapping, not finite) raises
+    :class:`~executive.placement.PlacementError` naming the container and the condition.
     """
     if task not in TASK_KINDS:
         raise SceneError(f"unknown task {task!r}; tasks are {', '.join(TASKS)}")
@@ -118,11 +121,19 @@ def scene_for(task: str, config: int | None = None, source_pose: Pose | None = N
     source = container(SOURCE, src_kind, src_pose, SOURCE_FIRST_MARKER)
     sink = container(SINK, snk_kind, snk_pose, SINK_FIRST_MARKER)
     block = BlockSpec(BLOCK, inside=SOURCE, offset=container_kind(src_kind).block_offset)
-    return Scene([source, sink], [block])
+    scene = Scene([source, sink], [block])
+    check_placement(scene)
+    return scene
 
 
 def parse_pose(text: str, option: str = "--source-pose") -> Pose:
-    """``"x,y,yaw_deg"`` as given on the command line, with an error naming the option."""
+    """``"x,y,yaw_deg"`` as given on the command line, with an error naming the option.
+
+    Refuses an empty or malformed text and non-finite numbers; where the pose puts the container
+    (table, reach, overlap) is checked by :func:`scene_for`.
+    """
+    if not text.strip():
+        raise SceneError(f"{option}: empty; expected x,y,yaw_deg (metres, degrees)")
     try:
         x, y, yaw = (float(v) for v in text.split(","))
     except ValueError:

@@ -24,6 +24,7 @@ from handloop.executive.motion.allowed import GRIPPER, AllowedContacts
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.ik import IKError
 from handloop.executive.motion.planner import TrajectoryPlanner
+from handloop.executive.placement import placement_problems
 from handloop.executive.scene import ContainerSpec, Scene
 from handloop.sim.configurations import BLOCK, SINK, SOURCE, TASK_KINDS, Pose, container, scene_for
 
@@ -51,7 +52,8 @@ def draw(task: str, seed: int, index: int) -> Placement:
         src, snk = _pose(rng), _pose(rng)
         if src[1] > snk[1]:  # the source on the robot's right, as taught, so "turn" and "shift" mean the same
             src, snk = snk, src
-        if _apart(container(SOURCE, src_kind, src, 0), container(SINK, snk_kind, snk, 2)):
+        # A valid placement (on the table, within reach), footprints GAP apart.
+        if not placement_problems([container(SOURCE, src_kind, src, 0), container(SINK, snk_kind, snk, 2)], gap=GAP):
             return Placement(index, src, snk)
 
 
@@ -62,29 +64,6 @@ def _pose(rng: np.random.Generator) -> Pose:
         x, y = r * np.cos(a), r * np.sin(a)
         if x >= X_MIN:
             return (round(float(x), 4), round(float(y), 4), round(float(rng.uniform(-YAW_DEG, YAW_DEG)), 2))
-
-
-def footprint(c: ContainerSpec) -> np.ndarray:
-    """The four table corners (4, 2) of a container's outer footprint with its marker tab."""
-    ox, oy, _ = c.outer
-    back = ox + c.tab
-    corners = np.array([[-ox, -oy], [back, -oy], [back, oy], [-ox, oy]])
-    x, y, yaw = c.pose
-    R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-    return corners @ R.T + [x, y]
-
-
-def _apart(a: ContainerSpec, b: ContainerSpec, gap: float = GAP) -> bool:
-    """Whether two footprints are separated by at least ``gap`` (separating axis test on the rectangles)."""
-    pa, pb = footprint(a), footprint(b)
-    for poly in (pa, pb):
-        for k in range(4):
-            edge = poly[(k + 1) % 4] - poly[k]
-            n = np.array([-edge[1], edge[0]]) / np.linalg.norm(edge)
-            sa, sb = pa @ n, pb @ n
-            if sa.max() + gap <= sb.min() or sb.max() + gap <= sa.min():
-                return True
-    return False
 
 
 # --- reachability ------------------------------------------------------------------------

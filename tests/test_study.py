@@ -9,7 +9,8 @@ import pytest
 
 from handloop.cli import main
 from handloop.sim.configurations import TASKS, container
-from handloop.sim.placements import YAW_DEG, _apart, draw
+from handloop.executive.placement import footprints_apart
+from handloop.sim.placements import GAP, YAW_DEG, draw
 from handloop.sim.study import FIELDS, METHODS, run_study
 from handloop.sim.study_report import summary, wilson
 
@@ -30,15 +31,15 @@ def test_placements_are_seeded_turned_within_60_degrees_and_apart(task):
     for p in ps:
         assert abs(p.source[2]) <= YAW_DEG and abs(p.sink[2]) <= YAW_DEG
         assert p.source[1] <= p.sink[1]
-        assert _apart(container("source", "crate", p.source, 0), container("sink", "crate", p.sink, 2))
+        assert footprints_apart(container("source", "crate", p.source, 0), container("sink", "crate", p.sink, 2), GAP)
     yaws = np.array([p.source[2] for p in ps])
     assert yaws.min() < -30 and yaws.max() > 30  # the whole range is used, not the paper's grid
 
 
 def test_overlapping_footprints_are_not_apart():
     a = container("a", "crate", (0.5, 0.0, 0.0), 0)
-    assert not _apart(a, container("b", "crate", (0.5, 0.15, 30.0), 2))
-    assert _apart(a, container("b", "crate", (0.5, 0.40, 0.0), 2))
+    assert not footprints_apart(a, container("b", "crate", (0.5, 0.15, 30.0), 2))
+    assert footprints_apart(a, container("b", "crate", (0.5, 0.40, 0.0), 2))
 
 
 @pytest.mark.slow
