@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from handloop.executive.placement import PlacementError
 from handloop.executive.scene import ContainerSpec
 from handloop.sim.configurations import SINK, SOURCE, scene_for
 from handloop.sim.session import reproduce
@@ -37,7 +39,11 @@ def test_rotated_source_and_sink_succeed_by_physics(provider):
 
 
 def test_a_source_out_of_reach_is_reported_and_nothing_moves(provider):
-    scene = scene_for(TASK, source_pose=(0.98, -0.55, 0.0))
+    with pytest.raises(PlacementError, match="container 'source' at \\(0.980, -0.550\\) stands off the table"):
+        scene_for(TASK, source_pose=(0.98, -0.55, 0.0))
+    # A scene laid out by hand is not checked by scene_for: the whole-task check refuses it too.
+    scene = scene_for(TASK)
+    scene.containers[0] = replace(scene.containers[0], pose=(0.98, -0.55, 0.0))
     r = reproduce(TASK, scene, provider, SKILL)
     assert not r.success
     assert r.steps == [] and r.tree_status == "NOT_STARTED"  # refused by the whole-task check
