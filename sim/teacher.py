@@ -55,7 +55,9 @@ PAD_HALF_HEIGHT = 0.0095  # m: the finger pads reach this far beyond the TCP alo
 OPEN_WIDTH = panda.MAX_WIDTH
 
 # --- the teacher's choices ------------------------------------------------------------------
-WALL_CLEARANCE = 0.0045  # m: the hand's underside stays this far above crate walls while grasping
+WALL_CLEARANCE = 0.0045  # m: the hand's underside stays this far above crate walls while grasping ...
+TREMOR_MARGIN = 2.5  # ... plus this many times the hand's RMS tremor beyond ...
+SCRIPTED_TREMOR = 0.0004  # ... the scripted teacher's (m)
 LID_LIFT_CLEARANCE = 0.08  # m: ... or this, out of or into a box (its open lid stands beside the path)
 LID_SWING = 0.2  # m: the move between boxes swings up and over by this much
 ABOVE = 0.10  # m: the hand comes to a stop this far above where it will grasp or place
@@ -261,11 +263,16 @@ def _entry(T: np.ndarray, height: float, choices: Choices) -> np.ndarray:
     return out
 
 
-def grasp_height(container: ContainerSpec, block: BlockSpec) -> float:
-    """TCP height (container frame) for a top-down grasp: low on the block, hand above the walls."""
+def grasp_height(container: ContainerSpec, block: BlockSpec, tremor: float = 0.0) -> float:
+    """TCP height (container frame) for a top-down grasp: low on the block, hand above the walls.
+
+    :data:`WALL_CLEARANCE` is chosen for the scripted teacher's 0.4 mm tremor; a hand trembling
+    more (``tremor`` m RMS) keeps :data:`TREMOR_MARGIN` times the excess more clearance over the
+    walls, as far as the pads still hold the block.
+    """
     centre = container.floor_z + block.size[2] / 2
     top = container.floor_z + block.size[2]
-    over_walls = wall_top(container) + WALL_CLEARANCE - HAND_BELOW_TCP
+    over_walls = wall_top(container) + WALL_CLEARANCE + TREMOR_MARGIN * max(0.0, tremor - SCRIPTED_TREMOR) - HAND_BELOW_TCP
     return min(max(centre, over_walls), top - PAD_HALF_HEIGHT - 0.002)
 
 
@@ -294,7 +301,7 @@ def pick_from_above(source: ContainerSpec, block: BlockSpec, choices: Choices = 
     """Approach and pickup from a crate or an open box: down around the block, lift it clear."""
     x, y, yaw = block.offset
     R = hand_down(source, yaw + np.radians(choices.style.grasp_yaw_deg))
-    z = grasp_height(source, block)
+    z = grasp_height(source, block, choices.style.tremor_mm / 1000.0)
     dx, dy = choices.grasp_offset
     grasp = _in(source, R, np.array([x + dx, y + dy, z]))
     lift = source.inner[2] + _clearance(source, choices.style)  # the block's underside rises from the floor to above the walls

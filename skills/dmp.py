@@ -472,10 +472,41 @@ def _unit_quat(v: Any, name: str) -> Array:
     return _unit_quats(q, name)
 
 
+def _unwrap(e: Array) -> Array:
+    """Rotation vectors (N, 3) to a goal made continuous along a turn, from the goal backwards.
+
+    Near a half turn the log map's shortest rotation flips to the other way round; a hand that
+    turned 180 deg or a little more is then read as turning back. Each vector is replaced by the
+    same rotation the other way round (``e - 2 pi e / |e|``) where that is closer to its
+    successor's, so the error keeps the direction the teacher turned (and may exceed pi).
+    """
+    e = np.array(e, float)
+    if len(e) < 2 or float(np.max(np.linalg.norm(e, axis=1))) < np.pi / 2:
+        return e  # far from a half turn: the shortest rotation is continuous
+    for i in range(len(e) - 2, -1, -1):
+        n = float(np.linalg.norm(e[i]))
+        if n > 1e-9:
+            other = e[i] * (1.0 - 2.0 * np.pi / n)
+            if np.linalg.norm(other - e[i + 1]) < np.linalg.norm(e[i] - e[i + 1]):
+                e[i] = other
+    return e
+
+
+def _same_way(e0: Array, taught: Array) -> Array:
+    """``e0`` or the same rotation the other way round, whichever is nearer the taught start."""
+    n = float(np.linalg.norm(e0))
+    if n < 1e-9:
+        return e0
+    other = e0 * (1.0 - 2.0 * np.pi / n)
+    return other if np.linalg.norm(other - taught) < np.linalg.norm(e0 - taught) else e0
+
+
 class QuaternionDMP(_Primitive):
     """An orientation DMP (Ude et al. 2014 log-map error, integrated in the log space).
 
-    Supports orientations within 180 degrees of the goal along the segment (the log map's domain).
+    The error to the goal is unwrapped along the demonstration (:func:`_unwrap`), so a turn of
+    180 deg or more is learned the way the teacher turned; a new start turns the way nearer to
+    the taught one.
     """
 
     def __init__(self, core: _LinearDMP, start: Array, goal: Array) -> None:
@@ -506,7 +537,7 @@ class QuaternionDMP(_Primitive):
         if q.ndim != 2 or len(q) != len(t):
             raise DMPError(f"q must have shape ({len(t)}, 4), got {q.shape}")
         start, goal = q[0].copy(), q[-1].copy()
-        core = _LinearDMP.fit(t, np.ascontiguousarray(cls._error(q, goal).T), int(n_basis), K, alpha, method)
+        core = _LinearDMP.fit(t, np.ascontiguousarray(_unwrap(cls._error(q, goal)).T), int(n_basis), K, alpha, method)
         return cls(core, start, goal)
 
     @property
@@ -522,9 +553,9 @@ class QuaternionDMP(_Primitive):
         """Times (N,) and unit quaternions (N, 4), sign-continuous, from ``start`` to ``goal``."""
         start = self._start if start is None else _unit_quat(start, "start")
         goal = self._goal if goal is None else _unit_quat(goal, "goal")
-        e0 = self._error(start, goal)
+        e0 = _same_way(self._error(start, goal)[0], self._core.start)
         duration = self.duration if duration is None else float(duration)
-        t, e = self._core.rollout(e0[0], np.zeros(3), duration, dt)
+        t, e = self._core.rollout(e0, np.zeros(3), duration, dt)
         from_goal = quat_mul(goal, np.eye(4))  # row i: goal * basis quaternion i (linear map)
         return t, quat_exp(-e.T) @ from_goal
 

@@ -197,3 +197,22 @@ def test_trajectory_fit_is_exact_on_clean_data_and_generalises(demo):
     assert np.degrees(quat_angle(qd.rollout(dt=0.01)[1], q[::10])).max() < 0.05
     fine = PositionDMP.fit(t, y, n_basis=30, method="trajectory")  # 1 kHz: fitted on a coarser grid
     assert np.linalg.norm(fine.rollout()[1] - y, axis=1).max() < 1e-4
+
+
+@pytest.mark.parametrize("turn_deg", [175.0, 180.0, 190.0, 230.0])
+def test_a_half_turn_is_learned_the_way_the_teacher_turned(turn_deg):
+    """A wrist turned 180 deg or a little more: the log map's shortest rotation flips near the
+    start; the primitive must still turn the taught way round (it turned back, 170 deg off)."""
+    t = np.linspace(0.0, 2.0, 401)
+    u = t / 2.0
+    angle = np.radians(turn_deg) * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    q0 = np.array([0.0, 1.0, 0.0, 0.0])  # pointing down
+    q = quat_mul(quat_exp(angle[:, None] * np.array([0.0, 0.0, 1.0])), q0)
+    dmp = QuaternionDMP.fit(t, q, n_basis=30, method="trajectory")
+    _, qr = dmp.rollout(dt=0.005)
+    assert np.degrees(quat_angle(qr, q)).max() < 1.0
+    # A new start 20 deg further round keeps turning the same way.
+    start = quat_mul(quat_exp(np.radians(-20.0) * np.array([0.0, 0.0, 1.0])), q0)
+    _, qs = dmp.rollout(start=start, dt=0.005)
+    turned = float(np.sum(quat_angle(qs[1:], qs[:-1])))
+    assert abs(turned - np.radians(turn_deg + 20.0)) < np.radians(2.0)
