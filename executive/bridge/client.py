@@ -1,0 +1,311 @@
+"""The executive side of the bridge: a :class:`~handloop.executive.robot.Robot` over zenoh.
+
+:class:`ZenohRobot` reads the robot's state stream (only the newest message is kept: a ring of
+one), sends commands as requests with a fresh command id each, and sends the heartbeat from its
+own thread. It maps the robot's status to the executive's :class:`RobotStatus` only for the
+command it sent last: a status naming an earlier command reads as "not taken up yet", so a
+stale SUCCEEDED can never complete a new command.
+
+Safety, executive side: the robot counts as lost when its newest state is older than
+``stale_after`` (100 ms) or its liveliness token goes. From then on the running command reads
+FAILED with "robot lost: ...", every motion request raises without being sent, stop sends
+nothing, and heartbeats stop (so a robot that still hears us brakes by its own watchdog).
+Being lost is final for this client: a new run makes a new one.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from handloop.executive.bridge import messages as m
+from handloop.executive.bridge.keys import REQUESTS, Keys
+from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
+
+HEARTBEAT_PERIOD = 0.05  # s
+STALE_AFTER = 0.1  # s: older robot state means the robot is lost
+REQUEST_TIMEOUT = 1.0  # s for a reply
+CHUNK_SAMPLES = 500  # trajectory samples per request
+
+
+class RobotLost(RobotError):
+    """The robot's state went stale or its liveliness token went; nothing more is sent to it."""
+
+
+@dataclass
+class Sent:
+    """One request the client sent, for the record (``ZenohRobot.sent``)."""
+
+    at: float  # time.monotonic()
+    kind: str
+    command: str
+
+
+class ZenohRobot:
+    """Robot ``name`` served on ``session`` (see the module docstring)."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        name: str,
+        *,
+        heartbeat_period: float = HEARTBEAT_PERIOD,
+        stale_after: float = STALE_AFTER,
+        request_timeout: float = REQUEST_TIMEOUT,
+    ) -> None:
+        self.keys = Keys(name)
+        self.name = name
+        self.executive_id = uuid.uuid4().hex[:12]
+        self.heartbeat_period = heartbeat_period
+        self.stale_after = stale_after
+        self.request_timeout = request_timeout
+        self.sent: list[Sent] = []
+        self.heartbeats = 0
+        self.lost: str | None = None  # why the robot is lost (None: it is not)
+        self.lost_at = 0.0  # time.monotonic() when it was found lost
+        self.lost_at_wall = 0.0  # time.time() of the same moment, for other processes' clocks
+        self.bad_messages: list[str] = []
+        self._ids = itertools.count(1)
+        self._lock = threading.Lock()
+        self._slot: tuple[bytes, float] | None = None  # newest state payload and its arrival time
+        self._slot_taken = True
+        self._state: m.State | None = None
+        self._state_at = 0.0
+        self._alive = False
+        self._token_gone = False
+        self._arm_command = ""
+        self._gripper_command = ""
+        self._refused: dict[str, tuple[str, str]] = {}  # channel -> (command, reason) refused by the robot
+        self._session = session
+        self._sub = session.declare_subscriber(self.keys.state, self._on_state)
+        self._alive_sub = session.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
+        self._heartbeat_pub = session.declare_publisher(self.keys.heartbeat, express=True, priority=zenoh.Priority.REAL_TIME)
+        self._queriers = {k: session.declare_querier(self.keys.request(k), timeout=request_timeout) for k in REQUESTS}
+        self._closed = threading.Event()
+        self._heartbeat_thread = threading.Thread(target=self._heartbeat_loop, name=f"heartbeat {name}", daemon=True)
+        self._heartbeat_thread.start()
+
+    # --- zenoh's threads: store and return -----------------------------------------------
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self._lock:
+            self._slot, self._slot_taken = (payload, time.monotonic()), False
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive = True
+            else:
+                self._alive, self._token_gone = False, True
+
+    # --- our own threads ---------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        seq = 0
+        next_at = time.monotonic()
+        while not self._closed.is_set():
+            self._check_presence()
+            if self.lost is None:
+                seq += 1
+                self._heartbeat_pub.put(m.encode(m.Heartbeat(version=m.VERSION, executive=self.executive_id, seq=seq,
+                                                             period_ms=self.heartbeat_period * 1000)))
+                self.heartbeats += 1
+            next_at += self.heartbeat_period
+            self._closed.wait(max(next_at - time.monotonic(), 0.0))
+
+    # --- presence ----------------------------------------------------------------------------
+    def wait_ready(self, timeout: float = 10.0) -> None:
+        """Block until the robot's token and a fresh state are here (RobotLost after ``timeout``)."""
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            self._take_newest()
+            with self._lock:
+                alive = self._alive
+            if alive and self._state is not None and time.monotonic() - self._state_at <= self.stale_after:
+                return
+            time.sleep(0.01)
+        seen = "no liveliness token" if not self._alive else "no state"
+        raise RobotLost(f"robot lost: robot {self.name!r} not found within {timeout:.1f} s ({seen} on {self.keys.prefix}/...)")
+
+    def _take_newest(self) -> None:
+        with self._lock:
+            if self._slot_taken or self._slot is None:
+                return
+            payload, at = self._slot
+            self._slot_taken = True
+        try:
+            self._state, self._state_at = m.decode(m.State, payload), at
+        except m.MessageError as e:
+            self.bad_messages.append(str(e))
+            del self.bad_messages[:-20]
+
+    def _check_presence(self) -> None:
+        """Latch ``lost`` when the token went or the newest state is too old."""
+        if self.lost is not None:
+            return
+        self._take_newest()
+        with self._lock:
+            gone = self._token_gone
+        now = time.monotonic()
+        why = None
+        if gone:
+            why = f"robot lost: the liveliness token of robot {self.name!r} went"
+        elif self._state is not None and now - self._state_at > self.stale_after:
+            why = f"robot lost: no state from robot {self.name!r} for {(now - self._state_at) * 1000:.0f} ms (limit {self.stale_after * 1000:.0f} ms)"
+        if why is not None:
+            with self._lock:
+                if self.lost is None:
+                    self.lost, self.lost_at, self.lost_at_wall = why, now, time.time()
+
+    def _state_now(self) -> m.State:
+        self._check_presence()
+        if self._state is None:
+            raise RobotLost(f"robot lost: no state from robot {self.name!r} yet (call wait_ready first)")
+        return self._state
+
+    @property
+    def state(self) -> m.State | None:
+        """The newest state message (None before the first)."""
+        self._take_newest()
+        return self._state
+
+    @property
+    def state_age(self) -> float:
+        """Seconds since the newest state arrived."""
+        self._take_newest()
+        return time.monotonic() - self._state_at
+
+    # --- Robot interface ---------------------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        return np.array(self._state_now().q)
+
+    def joint_velocities(self) -> np.ndarray:
+        return np.array(self._state_now().dq)
+
+    def gripper_width(self) -> float:
+        return float(self._state_now().gripper_width)
+
+    def status(self) -> RobotStatus:
+        st = self._state_now()
+        arm, arm_msg = self._channel("arm", st.arm, self._arm_command)
+        grip, grip_msg = self._channel("gripper", st.gripper, self._gripper_command)
+        message = arm_msg if arm is Action.FAILED else grip_msg if grip is Action.FAILED else ""
+        error = st.arm.tracking_error if st.arm.command == self._arm_command else 0.0
+        return RobotStatus(arm, grip, message, error)
+
+    def _channel(self, channel: str, reported: m.CommandStatus, mine: str) -> tuple[Action, str]:
+        """The executive's view of one channel: only a status about ``mine`` counts."""
+        refused = self._refused.get(channel)
+        if refused is not None and refused[0] == mine:
+            return Action.FAILED, refused[1]
+        return status_of(reported, mine, self.lost)
+
+    def execute(self, trajectory: JointTrajectory) -> None:
+        command = self._new_command("arm")
+        n = len(trajectory.t)
+        count = max(1, -(-n // CHUNK_SAMPLES))
+        t, q, dq, ddq = trajectory.t, trajectory.q, trajectory.dq, trajectory.ddq
+        for i in range(count):
+            s = slice(i * CHUNK_SAMPLES, min((i + 1) * CHUNK_SAMPLES, n))
+            chunk = m.TrajectoryChunk(version=m.VERSION, command=command, name=trajectory.name[:128], index=i, count=count,
+                                      t=t[s].tolist(), q=q[s].tolist(), dq=dq[s].tolist(), ddq=ddq[s].tolist())
+            self._request("execute", chunk, "arm")
+
+    def gripper_move(self, width: float, speed: float = 0.1) -> None:
+        command = self._new_command("gripper")
+        self._request("gripper_move", m.GripperMove(version=m.VERSION, command=command, width=float(width), speed=float(speed)), "gripper")
+
+    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> None:
+        command = self._new_command("gripper")
+        self._request("gripper_grasp", m.GripperGrasp(version=m.VERSION, command=command, width=float(width),
+                                                      force=float(force), epsilon=float(epsilon)), "gripper")
+
+    def stop(self) -> None:
+        """Ask the robot to brake to rest; a lost robot is sent nothing (its own watchdog stops it)."""
+        self._check_presence()
+        if self.lost is not None:
+            return
+        command = f"{self.executive_id}-{next(self._ids)}"
+        try:
+            self._request("stop", m.Stop(version=m.VERSION, command=command), None)
+        except RobotError:
+            pass  # stop is best effort: a robot that does not answer is lost and brakes on its own
+
+    def ping(self) -> float:
+        """One request round trip (s), through the robot's control loop."""
+        command = f"{self.executive_id}-{next(self._ids)}"
+        t0 = time.perf_counter()
+        self._request("ping", m.Ping(version=m.VERSION, command=command, sent_ns=time.time_ns()), None)
+        return time.perf_counter() - t0
+
+    # --- requests ------------------------------------------------------------------------------
+    def _new_command(self, channel: str) -> str:
+        command = f"{self.executive_id}-{next(self._ids)}"
+        if channel == "arm":
+            self._arm_command = command
+        else:
+            self._gripper_command = command
+        return command
+
+    def _request(self, kind: str, request: m.Message, channel: str | None) -> m.Reply:
+        """Send one request and wait for its reply; refused or unanswered raises RobotError."""
+        self._check_presence()
+        if self.lost is not None:
+            raise RobotLost(f"{kind} not sent: {self.lost}")
+        self.sent.append(Sent(time.monotonic(), kind, request.command))
+        reply = None
+        for r in self._queriers[kind].get(payload=m.encode(request)):
+            if r.ok is None or reply is not None:
+                continue
+            try:
+                got = m.decode(m.Reply, r.ok.payload.to_bytes())
+            except m.MessageError as e:
+                self.bad_messages.append(str(e))
+                continue
+            if got.command in (request.command, ""):  # "" : the robot could not read the request
+                reply = got
+        if reply is None:
+            with self._lock:
+                if self.lost is None:
+                    self.lost = f"robot lost: no reply to {kind} from robot {self.name!r} within {self.request_timeout:.1f} s"
+                    self.lost_at, self.lost_at_wall = time.monotonic(), time.time()
+            raise RobotLost(f"{kind}: {self.lost}")
+        if not reply.accepted:
+            if channel is not None:
+                self._refused[channel] = (request.command, reply.reason)
+            raise RobotError(reply.reason)
+        return reply
+
+    def close(self) -> None:
+        """Stop the heartbeat and undeclare everything (the session stays open)."""
+        self._closed.set()
+        self._heartbeat_thread.join(timeout=1.0)
+        for e in (self._sub, self._alive_sub, self._heartbeat_pub, *self._queriers.values()):
+            try:
+                e.undeclare()
+            except Exception:  # already gone with a closed session
+                pass
+
+
+def status_of(reported: m.CommandStatus, mine: str, lost: str | None) -> tuple[Action, str]:
+    """What a reported channel status means for the command ``mine`` the executive sent last.
+
+    A report about another command (an earlier one, or none yet) means ``mine`` is not taken up
+    yet: RUNNING, never the other command's SUCCEEDED. A lost robot fails a command in flight.
+    """
+    if not mine:
+        return Action.IDLE, ""
+    if reported.command != mine:
+        phase = Action.RUNNING
+        message = ""
+    else:
+        phase = Action(reported.phase)
+        message = reported.message
+    if lost is not None and phase in (Action.RUNNING, Action.IDLE):
+        return Action.FAILED, lost
+    return phase, message
