@@ -112,24 +112,30 @@ class ZenohRobot:
             self._check_presence()
             if self.lost is None:
                 seq += 1
-                self._heartbeat_pub.put(m.encode(m.Heartbeat(version=m.VERSION, executive=self.executive_id, seq=seq,
-                                                             period_ms=self.heartbeat_period * 1000)))
+                try:
+                    self._heartbeat_pub.put(m.encode(m.Heartbeat(version=m.VERSION, executive=self.executive_id, seq=seq,
+                                                                 period_ms=self.heartbeat_period * 1000)))
+                except zenoh.ZError:  # the session was closed under us: nothing left to keep alive
+                    return
                 self.heartbeats += 1
             next_at += self.heartbeat_period
             self._closed.wait(max(next_at - time.monotonic(), 0.0))
 
     # --- presence ----------------------------------------------------------------------------
     def wait_ready(self, timeout: float = 10.0) -> None:
-        """Block until the robot's token and a fresh state are here (RobotLost after ``timeout``)."""
+        """Block until the robot's token and a fresh state are here and the robot takes our
+        heartbeat (``executive_ok``); RobotLost after ``timeout``."""
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
             self._take_newest()
             with self._lock:
                 alive = self._alive
-            if alive and self._state is not None and time.monotonic() - self._state_at <= self.stale_after:
+            st = self._state
+            if alive and st is not None and time.monotonic() - self._state_at <= self.stale_after and st.executive_ok:
                 return
             time.sleep(0.01)
-        seen = "no liveliness token" if not self._alive else "no state"
+        seen = ("no liveliness token" if not self._alive else "no state" if self._state is None
+                else f"it does not take our heartbeat: {self._state.refusal}")
         raise RobotLost(f"robot lost: robot {self.name!r} not found within {timeout:.1f} s ({seen} on {self.keys.prefix}/...)")
 
     def _take_newest(self) -> None:
