@@ -1,4 +1,4 @@
-"""``handloop bench motion|perception [--json]``: planning and perception speed (:mod:`handloop.bench`)."""
+"""``handloop bench motion|perception|zenoh [--json]``: planning, perception and bridge speed (:mod:`handloop.bench`)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ from handloop.cli.errors import UsageError
 from handloop.sim.configurations import CONFIGURATIONS, TASKS
 
 NAME = "bench"
-HELP = "measure planning and perception speed"
+HELP = "measure planning, perception and robot bridge speed"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    which = parser.add_subparsers(dest="bench", required=True, metavar="{motion,perception}")
+    which = parser.add_subparsers(dest="bench", required=True, metavar="{motion,perception,zenoh}")
     motion = which.add_parser("motion", help="planning latency: rollout, IK, collision checks, ruckig, whole task")
     options.json_output(motion, "the figures")
     motion.add_argument("--repeat", type=int, default=30, help="whole-task repetitions (default 30)")
@@ -24,6 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     perception.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS), help="tasks to cover (default: all)")
     perception.add_argument("--repeat", type=int, default=5, metavar="N", help="timed runs per frame (default 5)")
     options.json_output(perception, '{"figures": [...]}')
+    bridge = which.add_parser("zenoh", help="the robot bridge: request round trip, state stream rate and latency, decode cost",
+                              description="Executive and a served stand-in robot in two processes on loopback (docs/protocol.md).")
+    bridge.add_argument("--repeat", type=int, default=2000, metavar="N", help="request round trips (default 2000)")
+    options.json_output(bridge, '{"figures": [...]}')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,6 +37,10 @@ def run(args: argparse.Namespace) -> int:
         from handloop.bench.motion import measure
 
         figures = measure(args.repeat)
+    elif args.bench == "zenoh":
+        from handloop.bench.zenoh import measure as measure_zenoh
+
+        figures = measure_zenoh(args.repeat)
     else:
         from handloop.bench.perception import figures as perception_figures
         from handloop.sim.camera import configuration_camera

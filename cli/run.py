@@ -15,6 +15,7 @@ from pathlib import Path
 from handloop.cli import options, reproduction
 from handloop.cli.errors import CommandError, UsageError
 from handloop.cli.reproduction import HEADER, row
+from handloop.cli.sim import zenoh_options
 from handloop.sim.configurations import BLOCK, CONFIGURATIONS, TASK_KINDS, TASKS
 
 NAME = "run"
@@ -30,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--watch", action="store_true", help="show the live tree with statuses while it runs")
     parser.add_argument("--teach", action="store_true", help="if no skill is known, teach it in first (scripted teacher, config 1)")
     reproduction.add_arguments(parser)
+    parser.add_argument("--robot", metavar="NAME", help="drive robot NAME over zenoh (e.g. one `handloop sim serve` serves) instead of an in-process sim")
+    zenoh_options(parser, listen=False)
 
 
 def taught_object(library, task: str, variant: str) -> str:
@@ -75,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     library = SkillLibrary(args.library)
     variant = "unsegmented" if args.unsegmented else "segmented"
     skill = _skill(args, library, variant)
+    if args.robot:
+        return _run_remote(args, scene, reproduction.provider(library, args.unsegmented), skill)
     report = reproduce(args.task, scene, reproduction.provider(library, args.unsegmented), skill, config=args.config,
                        perception=args.perception, log_path=args.log, watch=args.watch, video=args.video)
     if args.json:
@@ -84,6 +89,48 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {s['name']:<12} {s['status']:<8} {s['duration_s']:6.2f} s  plan {s['plan_ms']:6.1f} ms  {s['reason']}")
         print(HEADER)
         print(row(report))
+        for r in report.reasons:
+            print(f"  - {r}")
+    return 0 if report.success else 1
+
+
+def _run_remote(args: argparse.Namespace, scene, segments, skill: str) -> int:
+    """``--robot NAME``: the run against a robot served over zenoh (:mod:`handloop.executive.bridge.run`)."""
+    import signal
+
+    from handloop.executive.bridge.keys import check_name
+    from handloop.executive.bridge.link import DEFAULT_ENDPOINT, open_session
+    from handloop.executive.bridge.run import run_remote
+    from handloop.sim.configurations import SINK, SOURCE
+
+    if args.video:
+        raise UsageError("--video needs the in-process sim; run it with the sim server's camera instead")
+    try:
+        check_name(args.robot)
+    except ValueError as e:
+        raise UsageError(f"--robot: {e}") from None
+
+    def interrupt(*_):
+        raise KeyboardInterrupt  # SIGTERM halts the tree (stopping the robot) like Ctrl-C
+
+    signal.signal(signal.SIGTERM, interrupt)
+    obj = args.object or BLOCK
+    connect = args.connect or ([] if args.zenoh_config else [DEFAULT_ENDPOINT])
+    session = open_session((), connect, args.zenoh_config)
+    try:
+        report = run_remote(session, args.robot, args.task, scene, segments, skill,
+                            {"source": SOURCE, "sink": SINK, "object": obj}, perception=args.perception, log_path=args.log,
+                            watch=args.watch)
+    finally:
+        session.close()
+    if args.json:
+        print(json.dumps(report.as_dict(), indent=1))
+    else:
+        for s in report.run.steps:
+            print(f"  {s['name']:<12} {s['status']:<8} {s['duration_s']:6.2f} s  plan {s['plan_ms']:6.1f} ms  {s['reason']}")
+        verdict = report.verdict
+        print(f"{args.task} on robot {args.robot}: {'success' if report.success else 'FAILED'}"
+              f" ({'judged by the sim' if verdict else 'no judge answered'}, {report.run.duration_s:.1f} s)")
         for r in report.reasons:
             print(f"  - {r}")
     return 0 if report.success else 1

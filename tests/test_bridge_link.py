@@ -116,8 +116,7 @@ def test_malformed_requests_are_refused_with_a_reason_and_the_robot_keeps_servin
         # would overwrite a bad one in the slot of one before it is read, so it is put there here).
         for _ in range(50):  # a good state may land in the slot first, now and then
             good = robot.state
-            with robot._lock:
-                robot._slot, robot._slot_taken = (b"garbage", time.monotonic()), False
+            robot._latest.replace(b"garbage")
             if robot.state is good and robot.bad_messages:
                 break
         assert robot.bad_messages[-1].startswith("state:")

@@ -26,10 +26,12 @@ import zenoh
 
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
+from handloop.executive.bridge.latest import Latest
 from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
 
 HEARTBEAT_PERIOD = 0.05  # s
 STALE_AFTER = 0.1  # s: older robot state means the robot is lost
+LATE_GRACE = 0.005  # s to wait for a queued state before calling a stale robot lost
 REQUEST_TIMEOUT = 1.0  # s for a reply
 CHUNK_SAMPLES = 500  # trajectory samples per request
 
@@ -73,8 +75,7 @@ class ZenohRobot:
         self.bad_messages: list[str] = []
         self._ids = itertools.count(1)
         self._lock = threading.Lock()
-        self._slot: tuple[bytes, float] | None = None  # newest state payload and its arrival time
-        self._slot_taken = True
+        self._latest = Latest()  # newest state payload and its arrival time
         self._state: m.State | None = None
         self._state_at = 0.0
         self._alive = False
@@ -83,7 +84,7 @@ class ZenohRobot:
         self._gripper_command = ""
         self._refused: dict[str, tuple[str, str]] = {}  # channel -> (command, reason) refused by the robot
         self._session = session
-        self._sub = session.declare_subscriber(self.keys.state, self._on_state)
+        self._sub = session.declare_subscriber(self.keys.state, self._latest.put)
         self._alive_sub = session.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
         self._heartbeat_pub = session.declare_publisher(self.keys.heartbeat, express=True, priority=zenoh.Priority.REAL_TIME)
         self._queriers = {k: session.declare_querier(self.keys.request(k), timeout=request_timeout) for k in REQUESTS}
@@ -92,11 +93,6 @@ class ZenohRobot:
         self._heartbeat_thread.start()
 
     # --- zenoh's threads: store and return -----------------------------------------------
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        payload = sample.payload.to_bytes()
-        with self._lock:
-            self._slot, self._slot_taken = (payload, time.monotonic()), False
-
     def _on_alive(self, sample: zenoh.Sample) -> None:
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
@@ -139,11 +135,10 @@ class ZenohRobot:
         raise RobotLost(f"robot lost: robot {self.name!r} not found within {timeout:.1f} s ({seen} on {self.keys.prefix}/...)")
 
     def _take_newest(self) -> None:
-        with self._lock:
-            if self._slot_taken or self._slot is None:
-                return
-            payload, at = self._slot
-            self._slot_taken = True
+        new = self._latest.take_new()
+        if new is None:
+            return
+        payload, at = new
         try:
             self._state, self._state_at = m.decode(m.State, payload), at
         except m.MessageError as e:
@@ -161,12 +156,20 @@ class ZenohRobot:
         why = None
         if gone:
             why = f"robot lost: the liveliness token of robot {self.name!r} went"
-        elif self._state is not None and now - self._state_at > self.stale_after:
+        elif self._state is not None and now - self._state_at > self.stale_after and not self._late_state_arrives():
             why = f"robot lost: no state from robot {self.name!r} for {(now - self._state_at) * 1000:.0f} ms (limit {self.stale_after * 1000:.0f} ms)"
         if why is not None:
             with self._lock:
                 if self.lost is None:
                     self.lost, self.lost_at, self.lost_at_wall = why, now, time.time()
+
+    def _late_state_arrives(self) -> bool:
+        """Whether a state turns up within a few ms after all: if this process itself was not
+        scheduled for a while, states wait in zenoh's queue and that is no lost robot."""
+        if not self._latest.wait_new(LATE_GRACE):
+            return False
+        self._take_newest()
+        return time.monotonic() - self._state_at <= self.stale_after
 
     def _state_now(self) -> m.State:
         self._check_presence()
@@ -179,6 +182,11 @@ class ZenohRobot:
         """The newest state message (None before the first)."""
         self._take_newest()
         return self._state
+
+    @property
+    def max_state_gap(self) -> float:
+        """The longest time (s) between two state messages so far."""
+        return self._latest.max_gap
 
     @property
     def state_age(self) -> float:

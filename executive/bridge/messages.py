@@ -80,6 +80,7 @@ class State(Message, forbid_unknown_fields=True, kw_only=True):
     arm: CommandStatus
     gripper: CommandStatus
     executive_ok: bool  # heartbeats arrive; False: motion is refused (see ``refusal``)
+    heartbeat_age: Seconds = 0.0  # s since the newest heartbeat arrived (0 before the first)
     refusal: Text = ""  # why new motion would be refused now ("" when it would be taken)
 
 

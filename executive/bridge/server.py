@@ -30,7 +30,8 @@ from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.robot import Action, JointTrajectory, Robot, RobotError
 
-HEARTBEAT_TIMEOUT = 0.2  # s without a heartbeat that stop the arm
+HEARTBEAT_TIMEOUT = 0.2  # s after the last heartbeat by which the arm is to be at rest
+MIN_TRIP = 0.1  # s: the watchdog never trips before two 50 ms heartbeats are missed (network jitter)
 START_TOLERANCE = 0.02  # rad between a trajectory's first sample and the measured joints
 START_SPEED_TOLERANCE = 0.1  # rad/s between its first velocity and the measured one
 JOINT_NAMES = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -66,6 +67,7 @@ class RobotServer:
         heartbeat_timeout: float = HEARTBEAT_TIMEOUT,
         start_tolerance: float = START_TOLERANCE,
         joint_names: tuple[str, ...] = JOINT_NAMES,
+        stop_time: Callable[[np.ndarray], float] | None = None,
     ) -> None:
         self.keys = Keys(name)
         self.robot = robot
@@ -73,6 +75,7 @@ class RobotServer:
         self.heartbeat_timeout = heartbeat_timeout
         self.start_tolerance = start_tolerance
         self.joint_names = joint_names
+        self.stop_time = stop_time
         self.arm_command = ""
         self.gripper_command = ""
         self.watchdog_trips: list[float] = []  # monotonic times the watchdog stopped the arm
@@ -131,13 +134,21 @@ class RobotServer:
                 query.reply(query.key_expr, m.encode(reply))
 
     def check_watchdog(self) -> None:
-        """Stop the arm once heartbeats are missing for ``heartbeat_timeout``; resume taking motion when back."""
+        """Stop the arm so that it is at rest ``heartbeat_timeout`` after the last heartbeat.
+
+        With ``stop_time`` (how long the robot's stop takes from joint velocities dq) the
+        watchdog trips that much earlier, but never before ``MIN_TRIP``; without it, at
+        ``heartbeat_timeout``. Motion is taken again once heartbeats are back.
+        """
         with self._lock:
             last = self.last_heartbeat_at
         if last == 0.0:
             return
         age = time.monotonic() - last
-        if age <= self.heartbeat_timeout:
+        trip = self.heartbeat_timeout
+        if self.stop_time is not None and age > MIN_TRIP:
+            trip = max(MIN_TRIP, self.heartbeat_timeout - self.stop_time(self.robot.joint_velocities()))
+        if age <= trip:
             if not self._executive_ok:
                 self._executive_ok, self._refusal = True, ""
             return
@@ -150,6 +161,8 @@ class RobotServer:
     def publish_state(self) -> None:
         """Put one state message on the stream (call it at the state rate, >= 250 Hz)."""
         st = self.robot.status()
+        with self._lock:
+            last = self.last_heartbeat_at
         self._seq += 1
         msg = m.State(
             version=m.VERSION, seq=self._seq, stamp=max(self.now(), 0.0), sent_ns=time.time_ns(),
@@ -161,6 +174,7 @@ class RobotServer:
             gripper=m.CommandStatus(command=self.gripper_command, phase=st.gripper.value,
                                     message=st.message[:2000] if st.gripper is Action.FAILED else ""),
             executive_ok=self._executive_ok, refusal=self._refusal,
+            heartbeat_age=time.monotonic() - last if last else 0.0,
         )
         self._state_pub.put(m.encode(msg))
 

@@ -1,0 +1,134 @@
+"""A task run against a robot served over zenoh (``handloop run --robot NAME``).
+
+The same tree, step nodes, planner and skill segments as a sim run, but the robot is a
+:class:`~handloop.executive.bridge.client.ZenohRobot`, time is the wall clock, joint state comes
+from the robot's state stream and the TCP pose from forward kinematics. Container poses come
+from the robot's camera over zenoh (``perception="camera"``, as on a cell) or from the sim's
+ground truth (``perception="truth"``, only a sim has it). At the end the run asks the robot to
+judge it (``sim/judge``): a sim answers with the physics judge's verdict, a real robot does not
+answer and the run reports no verdict.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from handloop import trees
+from handloop.executive.bridge import messages as m
+from handloop.executive.bridge.camera import ZenohCamera
+from handloop.executive.bridge.client import ZenohRobot
+from handloop.executive.bridge.keys import Keys
+from handloop.executive.bridge.truth import ZenohTruth, poses
+from handloop.executive.context import StepRecord
+from handloop.executive.motion.kinematics import Panda
+from handloop.executive.planning import WorldStepPlanner
+from handloop.executive.robot import WallClock
+from handloop.executive.scene import Scene
+from handloop.executive.segment import SegmentProvider
+from handloop.executive.task import TaskReport, run_task
+from handloop.executive.world import Observation
+
+RATE_HZ = 100.0  # ticks per second of the tree
+JUDGE_TIMEOUT = 10.0  # s for the sim's verdict (it lets the block settle first)
+
+
+@dataclass
+class RemoteReport:
+    """How a run against a served robot went, as ``handloop run --robot --json`` prints it."""
+
+    robot: str
+    run: TaskReport
+    verdict: m.Verdict | None  # the sim's judgement (None: the robot does not judge, or was lost)
+    bridge: dict = field(default_factory=dict)  # what was sent, heartbeats, robot lost and when
+
+    @property
+    def success(self) -> bool:
+        return self.run.success and (self.verdict is None or self.verdict.success)
+
+    @property
+    def reasons(self) -> list[str]:
+        return self.run.reasons + (list(self.verdict.reasons) if self.verdict is not None else [])
+
+    def as_dict(self) -> dict:
+        return {**self.run.as_dict(), "robot": self.robot, "success": self.success, "reasons": self.reasons,
+                "verdict": None if self.verdict is None else _verdict_dict(self.verdict), "bridge": self.bridge}
+
+
+def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene, segments: SegmentProvider, skill: str,
+               roles: dict[str, str], *, perception: str = "truth", log_path: str | Path | None = None,
+               timeout_s: float = 180.0, connect_timeout: float = 20.0, watch: bool = False) -> RemoteReport:
+    """Run ``task``'s tree against robot ``robot_name`` (:func:`~handloop.executive.task.run_task`); ask the robot to judge it."""
+    robot = ZenohRobot(session, robot_name)
+    truth = ZenohTruth(session, robot_name) if perception == "truth" else None
+    camera = ZenohCamera(session, robot_name) if perception == "camera" else None
+    try:
+        robot.wait_ready(connect_timeout)
+        if truth is not None:
+            truth.wait(connect_timeout)
+        clock = WallClock()
+        panda = Panda()
+
+        def sensors() -> Observation:
+            q = robot.joint_positions()
+            obs = Observation(time=clock.now(), q=q, gripper_width=robot.gripper_width(), T_world_tcp=panda.fk(q))
+            t = truth.newest() if truth is not None else None
+            if t is not None:
+                obs.containers, obs.blocks = poses(t.containers), poses(t.blocks)
+                obs.lid_angles, obs.finger_contacts = dict(t.lid_angles), dict(t.finger_contacts)
+            return obs
+
+        services = {}
+        if camera is not None:
+            from handloop.executive.perception.locate import PerceptionSource
+            from handloop.executive.perception.registry import MarkerRegistry
+
+            services["perception"] = PerceptionSource(camera.model(connect_timeout), MarkerRegistry.from_scene(scene), camera.grab)
+        report = run_task(trees.path(task), robot, clock, sensors, segments, WorldStepPlanner(), scene=scene,
+                          inputs={**roles, "skill": skill}, services=services, containers_known=camera is None,
+                          rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path, watch=watch)
+        verdict = None if robot.lost else _ask_judge(session, robot, report.records, clock)
+        return RemoteReport(robot_name, report, verdict, _bridge_figures(robot))
+    finally:
+        for part in (camera, truth, robot):
+            if part is not None:
+                part.close()
+
+
+def _ask_judge(session: zenoh.Session, robot: ZenohRobot, records: list[StepRecord], clock: WallClock) -> m.Verdict | None:
+    """The sim's verdict on the run (None from a robot that does not judge)."""
+    st = robot.state
+    offset = st.stamp - (clock.now() - robot.state_age)  # robot clock minus ours
+    spans = [m.StepSpan(name=r.name[:128], t_start=max(r.t_start + offset, 0.0), t_end=max(r.t_end + offset, 0.0)) for r in records]
+    request = m.JudgeRequest(version=m.VERSION, command=f"{robot.executive_id}-judge", steps=spans[:1000])
+    for reply in session.get(Keys(robot.name).sim_judge, payload=m.encode(request), timeout=JUDGE_TIMEOUT):
+        if reply.ok is not None:
+            try:
+                return m.decode(m.Verdict, reply.ok.payload.to_bytes())
+            except m.MessageError:
+                return None
+    return None
+
+
+def _verdict_dict(v: m.Verdict) -> dict:
+    return {"task": v.task, "success": v.success, "reasons": list(v.reasons),
+            "collisions": [{"bodies": c.bodies, "step": c.step, "t": round(c.t, 3), "force_n": round(c.force_n, 1)} for c in v.collisions],
+            "block_pose": list(v.block_pose)}
+
+
+def _bridge_figures(robot: ZenohRobot) -> dict:
+    after = [s for s in robot.sent if robot.lost and s.at > robot.lost_at]
+    return {
+        "requests_sent": len(robot.sent), "heartbeats_sent": robot.heartbeats,
+        "lost": robot.lost, "lost_at_wall": robot.lost_at_wall if robot.lost else None,
+        "last_state_wall": round(time.time() - robot.state_age, 4),
+        "requests_after_lost": len(after),
+        "last_request_wall": round(time.time() - (time.monotonic() - robot.sent[-1].at), 4) if robot.sent else None,
+        "max_state_gap_ms": round(robot.max_state_gap * 1000, 1),
+        "bad_messages": robot.bad_messages[-5:],
+        "joint_speed_max_end": round(float(np.max(np.abs(robot.state.dq))), 4) if robot.state else None,
+    }

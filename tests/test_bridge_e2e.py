@@ -1,0 +1,138 @@
+"""End to end over zenoh: ``handloop sim serve`` and ``handloop run --robot`` as separate processes.
+
+Loopback only, multicast scouting off, explicit endpoints on ports free for this test; every
+process is bounded in time and stopped by the test. This test process watches the state stream
+(and, for the lost-robot test, the executive's heartbeats) through its own zenoh session.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from handloop.executive.bridge import messages as m
+from handloop.executive.bridge.keys import Keys
+from handloop.executive.bridge.link import open_session
+from handloop.sim.teacher import teach
+from handloop.skills.learn import learn_file
+from handloop.skills.library import SkillLibrary
+from tests.bridge_procs import endpoint, free_port, process, stop, wait_for
+
+pytestmark = pytest.mark.slow
+TASK = "crate_to_crate"
+ROBOT = "panda_sim"
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> str:
+    """A skill library file holding crate_to_crate, taught once in configuration 1."""
+    folder = tmp_path_factory.mktemp("bridge")
+    demo = folder / "crate_to_crate.json"
+    teach(TASK, config=1, seed=3, out=demo)
+    learned = learn_file(demo)
+    SkillLibrary(folder / "skills.db").add(learned.skill, learned.baseline)
+    return str(folder / "skills.db")
+
+
+def _serve(port: int, *extra: str):
+    return process(["-m", "handloop.cli", "sim", "serve", "--robot", ROBOT, "--task", TASK, "--config", "3",
+                    "--listen", endpoint(port), "--duration", "170", *extra], timeout=180)
+
+
+def _run(library: str, *connect: int, perception: str = "truth"):
+    args = ["-m", "handloop.cli", "run", "--robot", ROBOT, "--task", TASK, "--config", "3", "--library", library,
+            "--perception", perception, "--json"]
+    for port in connect:
+        args += ["--connect", endpoint(port)]
+    return process(args, timeout=170)
+
+
+class StateWatch:
+    """Every state message of the robot, as (arrival wall time, State), from this process."""
+
+    def __init__(self, session) -> None:
+        self.states: list[tuple[float, m.State]] = []
+        self._sub = session.declare_subscriber(Keys(ROBOT).state, lambda s: self.states.append((time.time(), m.decode(m.State, s.payload.to_bytes()))))
+
+    def moving(self) -> bool:
+        return bool(self.states) and self.states[-1][1].arm.phase == "running" and max(map(abs, self.states[-1][1].dq)) > 0.1
+
+
+@pytest.mark.parametrize("perception", ["truth", "camera"])
+def test_crate_to_crate_configuration_3_succeeds_over_zenoh_judged_by_the_sim(library, perception):
+    port = free_port()
+    with _serve(port) as serve, _run(library, port, perception=perception) as run:
+        out, err = run.communicate(timeout=170)
+        report = json.loads(out)
+        assert run.returncode == 0, (report["reasons"], err[-2000:])
+        assert report["success"] and report["tree_status"] == "SUCCESS"
+        assert [s["name"] for s in report["steps"]] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
+        assert report["verdict"]["success"] and report["verdict"]["collisions"] == []
+        assert report["bridge"]["lost"] is None and report["bridge"]["requests_sent"] > 6
+        serve.send_signal(signal.SIGTERM)
+        served, serve_err = serve.communicate(timeout=20)
+        assert serve.returncode == 0, serve_err[-2000:]  # SIGTERM stops it cleanly
+        verdicts = [json.loads(line)["verdict"] for line in served.splitlines() if line.startswith('{"verdict"')]
+        assert verdicts and verdicts[-1]["success"] and verdicts[-1]["task"] == TASK
+
+
+def test_killing_the_executive_mid_segment_brings_the_arm_to_rest(library):
+    port = free_port()
+    with _serve(port) as serve:
+        session = open_session(connect=[endpoint(port)])
+        try:
+            watch = StateWatch(session)
+            with _run(library, port) as run:
+                wait_for(watch.moving, 150.0, "the arm to move under the executive", every=0.002)
+                run.kill()  # no clean-up, no last words: the heartbeat just stops
+            time.sleep(1.5)
+            states = [s for _, s in watch.states]
+        finally:
+            session.close()
+        stop(serve)
+    tripped = next(i for i in range(1, len(states)) if states[i - 1].executive_ok and not states[i].executive_ok)
+    last_beat = states[tripped].stamp - states[tripped].heartbeat_age  # on the sim's clock
+    after = states[tripped:]
+    rest = next(i for i in range(len(after)) if all(max(map(abs, s.dq)) < 0.01 for s in after[i:]))
+    t_trip, t_rest = after[0].stamp - last_beat, after[rest].stamp - last_beat
+    print(f"watchdog tripped {t_trip * 1000:.0f} ms after the last heartbeat, arm at rest {t_rest * 1000:.0f} ms after it")
+    speed_before = max(max(map(abs, s.dq)) for s in states[max(tripped - 50, 0):tripped])
+    assert speed_before > 0.05  # it was moving when the executive died
+    assert 0.1 <= t_trip <= 0.2  # not before two heartbeats are missed; early enough to brake in time
+    assert after[0].arm.phase == "failed" and after[0].arm.message.endswith("stopped")
+    assert "no heartbeat from the executive" in after[0].refusal
+    assert t_rest <= 0.2 + 0.01  # at rest within 200 ms of the last heartbeat (one state period of slack)
+    np.testing.assert_allclose(after[-1].q, after[rest].q, atol=1e-3)  # and it stays there
+
+
+def test_killing_the_sim_fails_the_running_step_with_robot_lost_and_nothing_more_is_sent(library):
+    port, spy_port = free_port(), free_port()
+    beats: list[float] = []
+    with _serve(port) as serve:
+        session = open_session(listen=[endpoint(spy_port)], connect=[endpoint(port)])
+        try:
+            session.declare_subscriber(Keys(ROBOT).heartbeat, lambda s: beats.append(time.time()))
+            watch = StateWatch(session)
+            with _run(library, port, spy_port) as run:
+                wait_for(watch.moving, 150.0, "the arm to move under the executive", every=0.002)
+                serve.kill()
+                t_kill = time.time()
+                out, err = run.communicate(timeout=60)
+            time.sleep(0.3)
+        finally:
+            session.close()
+    report = json.loads(out)
+    bridge = report["bridge"]
+    failed = [s for s in report["steps"] if s["status"] == "FAILURE"]
+    assert run.returncode == 1 and failed and "robot lost" in failed[0]["reason"], (report["steps"], err[-2000:])
+    latency = bridge["lost_at_wall"] - t_kill
+    print(f"robot lost {latency * 1000:.0f} ms after the sim was killed: {bridge['lost']}")
+    assert latency <= 0.1
+    assert bridge["requests_after_lost"] == 0
+    assert beats and max(beats) <= bridge["lost_at_wall"] + 0.005  # heartbeats stopped too
+    assert report["verdict"] is None
