@@ -14,7 +14,7 @@ from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.client import RobotLost, ZenohRobot
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.bridge.link import open_session
-from handloop.executive.robot import Action, JointTrajectory, RobotError
+from handloop.executive.robot import NO_COMMAND, Action, JointTrajectory, RobotError
 from tests.bridge_procs import endpoint, free_port, process, wait_for
 
 HERE = Path(__file__).parent
@@ -53,13 +53,12 @@ def client(standin):
 
 def test_a_trajectory_runs_to_success_and_the_next_command_starts_fresh(client):
     q0 = client.joint_positions()
-    client.execute(_ramp(q0, 0.3, name="first"))
-    wait_for(lambda: client.status().arm is Action.SUCCEEDED, 10.0, "the first trajectory to succeed")
-    first_id = client.state.arm.command
-    client.execute(_ramp(client.joint_positions(), 0.3, name="second"))
-    assert client.status().arm is not Action.SUCCEEDED or client.state.arm.command != first_id
-    wait_for(lambda: client.status().arm is Action.SUCCEEDED, 10.0, "the second trajectory to succeed")
-    assert client.state.arm.command != first_id
+    first = client.execute(_ramp(q0, 0.3, name="first"))
+    wait_for(lambda: client.status().of(first) is Action.SUCCEEDED, 10.0, "the first trajectory to succeed")
+    second = client.execute(_ramp(client.joint_positions(), 0.3, name="second"))
+    assert second != first and client.status().of(second) is not Action.SUCCEEDED
+    wait_for(lambda: client.status().of(second) is Action.SUCCEEDED, 10.0, "the second trajectory to succeed")
+    assert client.status().arm_command == second
     np.testing.assert_allclose(client.joint_positions(), q0 + 0.12, atol=1e-6)
 
 
@@ -67,8 +66,7 @@ def test_a_trajectory_away_from_the_current_state_is_refused_with_the_difference
     q0 = client.joint_positions()
     with pytest.raises(RobotError, match=r"away: first sample is 0\.1000 rad away from the robot's current state at panda_joint\d \(tolerance 0\.02 rad\)"):
         client.execute(_ramp(q0 + 0.1, 0.2, name="away"))
-    status = client.status()
-    assert status.arm is Action.FAILED and "0.1000 rad away" in status.message
+    assert client.status().arm_command == NO_COMMAND  # a refused trajectory is no command
     time.sleep(0.1)
     np.testing.assert_array_equal(client.joint_positions(), q0)
 
@@ -80,16 +78,16 @@ def test_stale_success_of_an_old_command_never_completes_a_new_one():
         robot = ZenohRobot(session, "liar")
         try:
             robot.wait_ready(20.0)
-            robot.execute(_ramp(np.zeros(7), 0.1))
-            robot.gripper_move(0.02)
+            arm = robot.execute(_ramp(np.zeros(7), 0.1))
+            grip = robot.gripper_move(0.02)
             seen = set()
             t_end = time.monotonic() + 0.5
             while time.monotonic() < t_end:
                 st = robot.status()
-                seen |= {st.arm, st.gripper}
+                seen |= {st.of(arm), st.of(grip)}
                 time.sleep(0.005)
             assert robot.state.arm.phase == "succeeded" and robot.state.arm.command == "old-1"
-            assert seen == {Action.RUNNING}
+            assert seen == {None}  # never the old command's success
         finally:
             robot.close()
             session.close()
@@ -142,17 +140,17 @@ def test_without_heartbeats_the_robot_stops_and_refuses_motion_until_they_are_ba
     again = ZenohRobot(client._session, standin[1])  # a new executive: heartbeats are back
     try:
         again.wait_ready(10.0)
-        again.execute(_ramp(again.joint_positions(), 0.1))
-        wait_for(lambda: again.status().arm is Action.SUCCEEDED, 10.0, "motion after the heartbeat is back")
+        cid = again.execute(_ramp(again.joint_positions(), 0.1))
+        wait_for(lambda: again.status().of(cid) is Action.SUCCEEDED, 10.0, "motion after the heartbeat is back")
     finally:
         again.close()
 
 
 def test_a_killed_robot_is_lost_and_nothing_more_is_sent(standin, client):
-    client.execute(_ramp(client.joint_positions(), 5.0, speed=0.05))
+    cid = client.execute(_ramp(client.joint_positions(), 5.0, speed=0.05))
     standin[2].kill()
     t_kill = time.monotonic()
-    wait_for(lambda: client.status().arm is Action.FAILED, 5.0, "the running command to fail")
+    wait_for(lambda: client.status().of(cid) is Action.FAILED, 5.0, "the running command to fail")
     assert client.status().message.startswith("robot lost")
     assert client.lost_at - t_kill < 1.0  # bounded; the benchmark and the e2e test report the figure
     sent, beats = len(client.sent), client.heartbeats

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.client import status_of
-from handloop.executive.robot import Action
+from handloop.executive.robot import NO_COMMAND, Action, RobotStatus
 
 ALL = list(m.MAX_BYTES)
 
@@ -156,12 +156,15 @@ def test_valid_messages_with_one_field_replaced_are_refused_or_valid(cls, data):
 
 
 # --- command ids: a status about another command never completes this one ------------------------------
-def test_stale_success_of_a_previous_command_reads_as_not_taken_up():
-    assert status_of(_status("e-1", "succeeded"), "e-2", None) == (Action.RUNNING, "")
-    assert status_of(_status("e-2", "succeeded"), "e-2", None) == (Action.SUCCEEDED, "")
+def test_stale_success_of_a_previous_command_is_not_this_commands_state():
+    state, command, _ = status_of(_status("e-1", "succeeded"), 1, 2, None)
+    assert RobotStatus(arm=state, arm_command=command).of(2) is None
+    assert status_of(_status("e-2", "succeeded"), 2, 2, None) == (Action.SUCCEEDED, 2, "")
+    assert status_of(_status("other-9", "succeeded"), NO_COMMAND, 2, None) == (Action.IDLE, NO_COMMAND, "")
 
 
 def test_a_lost_robot_fails_the_command_in_flight():
-    phase, why = status_of(_status("e-2", "running"), "e-2", "robot lost: token went")
-    assert phase is Action.FAILED and why.startswith("robot lost")
-    assert status_of(_status("e-2", "succeeded"), "e-2", "robot lost: x")[0] is Action.SUCCEEDED
+    state, command, why = status_of(_status("e-2", "running"), 2, 2, "robot lost: token went")
+    assert (state, command) == (Action.FAILED, 2) and why.startswith("robot lost")
+    assert status_of(_status("e-1", "succeeded"), 1, 2, "robot lost: x")[:2] == (Action.FAILED, 2)  # 2 never taken up
+    assert status_of(_status("e-2", "succeeded"), 2, 2, "robot lost: x")[0] is Action.SUCCEEDED  # it ended before

@@ -2,9 +2,10 @@
 
 :class:`ZenohRobot` reads the robot's state stream (only the newest message is kept: a ring of
 one), sends commands as requests with a fresh command id each, and sends the heartbeat from its
-own thread. It maps the robot's status to the executive's :class:`RobotStatus` only for the
-command it sent last: a status naming an earlier command reads as "not taken up yet", so a
-stale SUCCEEDED can never complete a new command.
+own thread. Every command gets an integer :data:`~handloop.executive.robot.CommandId` here (on
+the wire ``<executive id>-<n>``), and :meth:`ZenohRobot.status` names the command each channel's
+state is about, as the robot's state message does: a SUCCEEDED about an earlier command can never
+complete a new one.
 
 Safety, executive side: the robot counts as lost when its newest state is older than
 ``stale_after`` (100 ms) or its liveliness token goes. From then on the running command reads
@@ -27,7 +28,7 @@ import zenoh
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.bridge.latest import Latest
-from handloop.executive.robot import Action, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot import GRIPPER_SPEED, NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
 
 HEARTBEAT_PERIOD = 0.05  # s
 STALE_AFTER = 0.1  # s: older robot state means the robot is lost
@@ -80,9 +81,9 @@ class ZenohRobot:
         self._state_at = 0.0
         self._alive = False
         self._token_gone = False
-        self._arm_command = ""
-        self._gripper_command = ""
-        self._refused: dict[str, tuple[str, str]] = {}  # channel -> (command, reason) refused by the robot
+        self._arm_command = NO_COMMAND  # the last arm / gripper command the robot accepted
+        self._gripper_command = NO_COMMAND
+        self._ids_on_wire: dict[str, CommandId] = {}  # our commands as the wire spells them
         self._session = session
         self._sub = session.declare_subscriber(self.keys.state, self._latest.put)
         self._alive_sub = session.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
@@ -206,67 +207,64 @@ class ZenohRobot:
 
     def status(self) -> RobotStatus:
         st = self._state_now()
-        arm, arm_msg = self._channel("arm", st.arm, self._arm_command)
-        grip, grip_msg = self._channel("gripper", st.gripper, self._gripper_command)
+        arm, arm_id, arm_msg = status_of(st.arm, self._ids_on_wire.get(st.arm.command, NO_COMMAND), self._arm_command, self.lost)
+        grip, grip_id, grip_msg = status_of(st.gripper, self._ids_on_wire.get(st.gripper.command, NO_COMMAND), self._gripper_command, self.lost)
         message = arm_msg if arm is Action.FAILED else grip_msg if grip is Action.FAILED else ""
-        error = st.arm.tracking_error if st.arm.command == self._arm_command else 0.0
-        return RobotStatus(arm, grip, message, error)
+        error = st.arm.tracking_error if arm_id != NO_COMMAND else 0.0
+        return RobotStatus(arm, grip, message, error, arm_id, grip_id)
 
-    def _channel(self, channel: str, reported: m.CommandStatus, mine: str) -> tuple[Action, str]:
-        """The executive's view of one channel: only a status about ``mine`` counts."""
-        refused = self._refused.get(channel)
-        if refused is not None and refused[0] == mine:
-            return Action.FAILED, refused[1]
-        return status_of(reported, mine, self.lost)
-
-    def execute(self, trajectory: JointTrajectory) -> None:
-        command = self._new_command("arm")
+    def execute(self, trajectory: JointTrajectory) -> CommandId:
+        command, wire = self._new_command()
         n = len(trajectory.t)
         count = max(1, -(-n // CHUNK_SAMPLES))
         t, q, dq, ddq = trajectory.t, trajectory.q, trajectory.dq, trajectory.ddq
         for i in range(count):
             s = slice(i * CHUNK_SAMPLES, min((i + 1) * CHUNK_SAMPLES, n))
-            chunk = m.TrajectoryChunk(version=m.VERSION, command=command, name=trajectory.name[:128], index=i, count=count,
+            chunk = m.TrajectoryChunk(version=m.VERSION, command=wire, name=trajectory.name[:128], index=i, count=count,
                                       t=t[s].tolist(), q=q[s].tolist(), dq=dq[s].tolist(), ddq=ddq[s].tolist())
-            self._request("execute", chunk, "arm")
+            self._request("execute", chunk)
+        self._arm_command = command
+        return command
 
-    def gripper_move(self, width: float, speed: float = 0.1) -> None:
-        command = self._new_command("gripper")
-        self._request("gripper_move", m.GripperMove(version=m.VERSION, command=command, width=float(width), speed=float(speed)), "gripper")
+    def gripper_move(self, width: float, speed: float = GRIPPER_SPEED) -> CommandId:
+        command, wire = self._new_command()
+        self._request("gripper_move", m.GripperMove(version=m.VERSION, command=wire, width=float(width), speed=float(speed)))
+        self._gripper_command = command
+        return command
 
-    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> None:
-        command = self._new_command("gripper")
-        self._request("gripper_grasp", m.GripperGrasp(version=m.VERSION, command=command, width=float(width),
-                                                      force=float(force), epsilon=float(epsilon)), "gripper")
+    def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> CommandId:
+        command, wire = self._new_command()
+        self._request("gripper_grasp", m.GripperGrasp(version=m.VERSION, command=wire, width=float(width),
+                                                      force=float(force), epsilon=float(epsilon)))
+        self._gripper_command = command
+        return command
 
     def stop(self) -> None:
         """Ask the robot to brake to rest; a lost robot is sent nothing (its own watchdog stops it)."""
         self._check_presence()
         if self.lost is not None:
             return
-        command = f"{self.executive_id}-{next(self._ids)}"
         try:
-            self._request("stop", m.Stop(version=m.VERSION, command=command), None)
+            self._request("stop", m.Stop(version=m.VERSION, command=self._new_command()[1]))
         except RobotError:
             pass  # stop is best effort: a robot that does not answer is lost and brakes on its own
 
     def ping(self) -> float:
         """One request round trip (s), through the robot's control loop."""
-        command = f"{self.executive_id}-{next(self._ids)}"
+        wire = self._new_command()[1]
         t0 = time.perf_counter()
-        self._request("ping", m.Ping(version=m.VERSION, command=command, sent_ns=time.time_ns()), None)
+        self._request("ping", m.Ping(version=m.VERSION, command=wire, sent_ns=time.time_ns()))
         return time.perf_counter() - t0
 
     # --- requests ------------------------------------------------------------------------------
-    def _new_command(self, channel: str) -> str:
-        command = f"{self.executive_id}-{next(self._ids)}"
-        if channel == "arm":
-            self._arm_command = command
-        else:
-            self._gripper_command = command
-        return command
+    def _new_command(self) -> tuple[CommandId, str]:
+        """A fresh command id, and how it is spelled on the wire (unique across executives)."""
+        command = next(self._ids)
+        wire = f"{self.executive_id}-{command}"
+        self._ids_on_wire[wire] = command
+        return command, wire
 
-    def _request(self, kind: str, request: m.Message, channel: str | None) -> m.Reply:
+    def _request(self, kind: str, request: m.Message) -> m.Reply:
         """Send one request and wait for its reply; refused or unanswered raises RobotError."""
         self._check_presence()
         if self.lost is not None:
@@ -290,8 +288,6 @@ class ZenohRobot:
                     self.lost_at, self.lost_at_wall = time.monotonic(), time.time()
             raise RobotLost(f"{kind}: {self.lost}")
         if not reply.accepted:
-            if channel is not None:
-                self._refused[channel] = (request.command, reply.reason)
             raise RobotError(reply.reason)
         return reply
 
@@ -306,20 +302,17 @@ class ZenohRobot:
                 pass
 
 
-def status_of(reported: m.CommandStatus, mine: str, lost: str | None) -> tuple[Action, str]:
-    """What a reported channel status means for the command ``mine`` the executive sent last.
+def status_of(reported: m.CommandStatus, reported_id: CommandId, mine: CommandId, lost: str | None) -> tuple[Action, CommandId, str]:
+    """One channel's (state, command id, message) as the Robot interface reports it.
 
-    A report about another command (an earlier one, or none yet) means ``mine`` is not taken up
-    yet: RUNNING, never the other command's SUCCEEDED. A lost robot fails a command in flight.
+    ``reported_id`` is the command the robot's status names, as our id (NO_COMMAND: none of ours,
+    e.g. an earlier executive's); the step nodes count a state only for the id they were given,
+    so a status about another command never completes theirs. A lost robot fails ``mine``, the
+    command in flight, unless the robot last said it had ended.
     """
-    if not mine:
-        return Action.IDLE, ""
-    if reported.command != mine:
-        phase = Action.RUNNING
-        message = ""
-    else:
-        phase = Action(reported.phase)
-        message = reported.message
-    if lost is not None and phase in (Action.RUNNING, Action.IDLE):
-        return Action.FAILED, lost
-    return phase, message
+    ended = reported_id == mine and reported.phase in ("succeeded", "failed")
+    if lost is not None and mine != NO_COMMAND and not ended:
+        return Action.FAILED, mine, lost
+    if reported_id == NO_COMMAND:
+        return Action.IDLE, NO_COMMAND, ""
+    return Action(reported.phase), reported_id, reported.message

@@ -4,6 +4,7 @@ A robot driver owns its control loop; :class:`RobotServer` is what that loop cal
 control steps. It publishes the state stream, takes the requests (trajectories in chunks,
 gripper commands, stop, ping), keeps the command ids straight, and runs the heartbeat watchdog.
 The sim serves through it (``handloop.sim.serve``); a Python driver for a real arm would too.
+The robot's own command ids are mapped to the executive's (the ids on the wire).
 
 Threads: zenoh runs the callbacks, and they only enqueue (a query) or store (a heartbeat's
 arrival time). Everything that touches the robot runs on the control loop's thread, in
@@ -28,7 +29,7 @@ import zenoh
 
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
-from handloop.executive.robot import Action, JointTrajectory, Robot, RobotError
+from handloop.executive.robot import Action, CommandId, JointTrajectory, Robot, RobotError
 
 HEARTBEAT_TIMEOUT = 0.2  # s after the last heartbeat by which the arm is to be at rest
 MIN_TRIP = 0.1  # s: the watchdog never trips before two 50 ms heartbeats are missed (network jitter)
@@ -76,8 +77,7 @@ class RobotServer:
         self.start_tolerance = start_tolerance
         self.joint_names = joint_names
         self.stop_time = stop_time
-        self.arm_command = ""
-        self.gripper_command = ""
+        self._wire: dict[CommandId, str] = {}  # the robot's command ids -> the executive's, newest last
         self.watchdog_trips: list[float] = []  # monotonic times the watchdog stopped the arm
         self.last_heartbeat_at = 0.0  # monotonic time of the newest heartbeat (0: none yet)
         self._heartbeat_seen = False
@@ -168,10 +168,10 @@ class RobotServer:
             version=m.VERSION, seq=self._seq, stamp=max(self.now(), 0.0), sent_ns=time.time_ns(),
             q=self.robot.joint_positions().tolist(), dq=self.robot.joint_velocities().tolist(),
             gripper_width=min(max(self.robot.gripper_width(), 0.0), 0.5),
-            arm=m.CommandStatus(command=self.arm_command, phase=st.arm.value,
+            arm=m.CommandStatus(command=self._wire.get(st.arm_command, ""), phase=st.arm.value,
                                 message=st.message[:2000] if st.arm is Action.FAILED else "",
                                 tracking_error=min(float(st.tracking_error), 100.0)),
-            gripper=m.CommandStatus(command=self.gripper_command, phase=st.gripper.value,
+            gripper=m.CommandStatus(command=self._wire.get(st.gripper_command, ""), phase=st.gripper.value,
                                     message=st.message[:2000] if st.gripper is Action.FAILED else ""),
             executive_ok=self._executive_ok, refusal=self._refusal,
             heartbeat_age=time.monotonic() - last if last else 0.0,
@@ -198,13 +198,18 @@ class RobotServer:
             if kind == "execute":
                 return self._take_chunk(request)
             if kind == "gripper_move":
-                self.robot.gripper_move(request.width, request.speed)
+                self._name(self.robot.gripper_move(request.width, request.speed), request.command)
             else:
-                self.robot.gripper_grasp(request.width, request.force, request.epsilon)
+                self._name(self.robot.gripper_grasp(request.width, request.force, request.epsilon), request.command)
         except (RobotError, ValueError) as e:  # the robot's own checks (limits, shapes)
             return self._reply(request.command, False, str(e))
-        self.gripper_command = request.command
         return self._reply(request.command, True)
+
+    def _name(self, robot_id: CommandId, wire: str) -> None:
+        """Remember that the robot's command ``robot_id`` is the executive's ``wire``."""
+        self._wire[robot_id] = wire
+        while len(self._wire) > 64:  # only the current commands are ever reported
+            del self._wire[next(iter(self._wire))]
 
     def _take_chunk(self, chunk: m.TrajectoryChunk) -> m.Reply:
         a = self._assembly
@@ -226,8 +231,7 @@ class RobotServer:
         why = self._start_mismatch(traj)
         if why:
             return self._reply(chunk.command, False, why)
-        self.robot.execute(traj)  # RobotError is answered by the caller
-        self.arm_command = chunk.command
+        self._name(self.robot.execute(traj), chunk.command)  # RobotError is answered by the caller
         return self._reply(chunk.command, True)
 
     def _start_mismatch(self, traj: JointTrajectory) -> str:
