@@ -32,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--teach", action="store_true", help="if no skill is known, teach it in first (scripted teacher, config 1)")
     reproduction.add_arguments(parser)
     parser.add_argument("--robot", metavar="NAME", help="drive robot NAME over zenoh (e.g. one `handloop sim serve` serves) instead of an in-process sim")
+    parser.add_argument("--stale-after", type=float, default=0.1, metavar="S",
+                        help="with --robot: the robot is lost when its newest state is older than this (default 0.1)")
     zenoh_options(parser, listen=False)
 
 
@@ -105,6 +107,8 @@ def _run_remote(args: argparse.Namespace, scene, segments, skill: str) -> int:
 
     if args.video:
         raise UsageError("--video needs the in-process sim; run it with the sim server's camera instead")
+    if not 0.0 < args.stale_after <= 10.0:
+        raise UsageError(f"--stale-after must be in (0, 10] s, got {args.stale_after:g}")
     try:
         check_name(args.robot)
     except ValueError as e:
@@ -120,7 +124,7 @@ def _run_remote(args: argparse.Namespace, scene, segments, skill: str) -> int:
     try:
         report = run_remote(session, args.robot, args.task, scene, segments, skill,
                             {"source": SOURCE, "sink": SINK, "object": obj}, perception=args.perception, log_path=args.log,
-                            watch=args.watch)
+                            watch=args.watch, stale_after=args.stale_after)
     finally:
         session.close()
     if args.json:

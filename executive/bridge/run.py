@@ -21,11 +21,11 @@ import zenoh
 from handloop import trees
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.camera import ZenohCamera
-from handloop.executive.bridge.client import ZenohRobot
+from handloop.executive.bridge.client import STALE_AFTER, ZenohRobot
 from handloop.executive.bridge.keys import Keys
 from handloop.executive.bridge.truth import ZenohTruth, poses
 from handloop.executive.context import StepRecord
-from handloop.executive.motion.kinematics import Panda
+from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.planning import WorldStepPlanner
 from handloop.executive.robot import WallClock
 from handloop.executive.scene import Scene
@@ -61,9 +61,10 @@ class RemoteReport:
 
 def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene, segments: SegmentProvider, skill: str,
                roles: dict[str, str], *, perception: str = "truth", log_path: str | Path | None = None,
-               timeout_s: float = 180.0, connect_timeout: float = 20.0, watch: bool = False) -> RemoteReport:
+               timeout_s: float = 180.0, connect_timeout: float = 20.0, watch: bool = False,
+               stale_after: float = STALE_AFTER) -> RemoteReport:
     """Run ``task``'s tree against robot ``robot_name`` (:func:`~handloop.executive.task.run_task`); ask the robot to judge it."""
-    robot = ZenohRobot(session, robot_name)
+    robot = ZenohRobot(session, robot_name, stale_after=stale_after)
     truth = ZenohTruth(session, robot_name) if perception == "truth" else None
     camera = ZenohCamera(session, robot_name) if perception == "camera" else None
     try:
@@ -71,11 +72,11 @@ def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene,
         if truth is not None:
             truth.wait(connect_timeout)
         clock = WallClock()
-        panda = Panda()
+        arm = ArmKinematics()
 
         def sensors() -> Observation:
             q = robot.joint_positions()
-            obs = Observation(time=clock.now(), q=q, gripper_width=robot.gripper_width(), T_world_tcp=panda.fk(q))
+            obs = Observation(time=clock.now(), q=q, gripper_width=robot.gripper_width(), T_world_tcp=arm.fk(q))
             t = truth.newest() if truth is not None else None
             if t is not None:
                 obs.containers, obs.blocks = poses(t.containers), poses(t.blocks)
@@ -94,6 +95,10 @@ def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene,
         verdict = None if robot.lost else _ask_judge(session, robot, report.records, clock)
         return RemoteReport(robot_name, report, verdict, _bridge_figures(robot))
     finally:
+        # However the run ended (Ctrl-C or SIGTERM may strike between two ticks, where the loop
+        # does not halt the tree), a moving arm is stopped by request before the heartbeat goes.
+        if robot.lost is None and robot.state is not None and robot.state.arm.phase == "running":
+            robot.stop()
         for part in (camera, truth, robot):
             if part is not None:
                 part.close()
