@@ -24,6 +24,7 @@ class StepPlan:
     items: list[JointTrajectory | GripperAction]
     plan_ms: float = 0.0
     figures: dict[str, float] = field(default_factory=dict)
+    repairs: list[str] = field(default_factory=list)  # what a repair changed to make it plan (executive.motion.repair)
 
 
 class StepPlanner(Protocol):

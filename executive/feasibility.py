@@ -112,7 +112,7 @@ def check_task(steps: list[str], world: WorldState, segments: SegmentProvider, p
         except (PlanningError, NoSegment) as e:
             out.rules.append(RuleCheck(step, False, (time.perf_counter() - t) * 1e3, str(e)))
             break
-        out.rules.append(RuleCheck(step, True, (time.perf_counter() - t) * 1e3, repair=getattr(plan, "repair", "")))
+        out.rules.append(RuleCheck(step, True, (time.perf_counter() - t) * 1e3, repair="; ".join(plan.repairs)))
         q, scene = plan.q_end, plan.scene
         cid = getattr(roles, LID_STEPS.get(step, ""), None) if step in LID_STEPS else None
         c = world.containers.get(cid) if cid else None

@@ -17,6 +17,7 @@ from handloop.executive.motion.allowed import allowed_contacts
 from handloop.executive.motion.collision import HeldObject, PlanningScene
 from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.motion.planner import TrajectoryPlanner
+from handloop.executive.motion.repair import JoinRepair
 from handloop.executive.robot_model import PANDA, RobotModel
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Part
@@ -46,10 +47,10 @@ class WorldStepPlanner:
 
     def __init__(self, planner: TrajectoryPlanner | None = None, robot: RobotModel = PANDA) -> None:
         """``robot``: the arm to plan for, when no ``planner`` is given (its kinematics, limits, home)."""
-        self.planner = planner or TrajectoryPlanner(clearance=CLEARANCE, panda=ArmKinematics(robot))
+        self.planner = planner or TrajectoryPlanner(clearance=CLEARANCE, panda=ArmKinematics(robot), repair=JoinRepair())
 
     def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> StepPlan:
         allowed = allowed_contacts(step, roles.source or "", roles.sink or "", roles.object)
         p = self.planner.plan(step, parts, q_start, planning_scene(world), allowed)
         # The deviation from the taught path is computed when read; only logs and benchmarks need it.
-        return StepPlan(p.items, p.ms.get("total", 0.0), dict(p.ms))
+        return StepPlan(p.items, p.ms.get("total", 0.0), dict(p.ms), list(p.repairs))

@@ -111,7 +111,8 @@ class StepNode(py_trees.behaviour.Behaviour):
             return self._fail(f"not planned: {why}")
         self._plan_ms = plan.plan_ms
         self._items = plan.items
-        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms"
+        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms" + (
+            f"; repaired: {'; '.join(plan.repairs)}" if getattr(plan, "repairs", None) else "")
         if self._items:
             self._send()
 

@@ -9,7 +9,8 @@ from handloop import trees
 from handloop.executive.context import Context
 from handloop.executive.feasibility import check_task, lid_let_go, tree_steps
 from handloop.executive.nodes import default_registry
-from handloop.executive.planning import WorldStepPlanner
+from handloop.executive.motion.planner import TrajectoryPlanner
+from handloop.executive.planning import CLEARANCE, WorldStepPlanner
 from handloop.executive.rules import Roles
 from handloop.executive.trees import load_tree
 from handloop.executive.world import WorldState
@@ -17,9 +18,9 @@ from handloop.sim.configurations import BLOCK, SINK, SOURCE, scene_for
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimClock, SimRobot
 from handloop.sim.session import reproduce
-from handloop.sim.teacher import teach
-from handloop.skills.learn import learn_file
 from handloop.skills.reproduce import LibraryProvider
+
+from tests.taught import observed_world, taught_provider
 
 pytestmark = pytest.mark.slow
 TASK = "box_to_box"
@@ -32,22 +33,13 @@ STEPS = ["pre_sink", "pre_source", "approach", "pickup", "move", "placedown", "l
 
 @pytest.fixture(scope="module")
 def provider(tmp_path_factory) -> LibraryProvider:
-    demo = tmp_path_factory.mktemp("demo") / "box_to_box.json"
-    teach(TASK, config=1, seed=0, out=demo)
-    return LibraryProvider(skills=[learn_file(demo).skill])
-
-
-def _world(scene) -> WorldState:
-    sim = SimRobot.from_scene(scene)
-    world = WorldState(scene, sim.joint_positions())
-    world.update(observe(sim).to_world())
-    return world
+    return taught_provider(TASK, tmp_path_factory.mktemp("demo"))
 
 
 def test_the_tree_gives_its_steps_in_the_order_they_run():
     scene = scene_for(TASK, 1)
     sim = SimRobot.from_scene(scene)
-    ctx = Context(WorldState(scene, sim.joint_positions()), sim, SimClock(sim), lambda: observe(sim).to_world())
+    ctx = Context(WorldState(scene, sim.joint_positions()), sim, SimClock(sim), lambda: observe(sim).toobserved_world())
     built = load_tree(trees.path(TASK), default_registry(), ctx, inputs={"source": SOURCE, "sink": SINK, "object": BLOCK, "skill": SKILL})
     try:
         assert tree_steps(built.root) == STEPS
@@ -66,16 +58,24 @@ def test_an_opened_lid_stands_where_its_handle_was_let_go():
 def test_all_ten_rules_plan_in_the_teaching_configuration(provider):
     # approach reaches into the source after pre_source opened it: this plans only if the chain
     # moved the lid out of the way.
-    world = _world(scene_for(TASK, 1))
+    world = observed_world(scene_for(TASK, 1))
     f = check_task(STEPS, world, provider, WorldStepPlanner().planner, Roles(SOURCE, SINK, BLOCK), SKILL)
     assert f.ok, f.reason
     assert [r.step for r in f.rules] == STEPS
 
 
 def test_a_task_that_would_stop_with_the_lids_open_is_refused_before_anything_moves(provider):
-    r = reproduce(TASK, scene_for(TASK, None, *STUCK), provider, SKILL)
+    unrepaired = WorldStepPlanner(TrajectoryPlanner(clearance=CLEARANCE))  # the check itself, without the repair
+    r = reproduce(TASK, scene_for(TASK, None, *STUCK), provider, SKILL, planner=unrepaired)
     assert not r.success
     assert r.joint_travel_rad == 0.0 and r.steps == []  # no step started, so no lid was opened
     assert r.tree_status == "NOT_STARTED"
     assert "rule move cannot be planned" in r.reasons[0] and "source/lid" in r.reasons[0]
     assert r.feasibility is not None and r.feasibility["rules"][-1]["step"] == "move"
+
+
+def test_with_the_repair_the_same_placement_plans_through_with_move_changed(provider):
+    f = check_task(STEPS, observed_world(scene_for(TASK, None, *STUCK)), provider, WorldStepPlanner().planner,
+                   Roles(SOURCE, SINK, BLOCK), SKILL)
+    assert f.ok, f.reason
+    assert [r.step for r in f.rules if r.repair] == ["move"]

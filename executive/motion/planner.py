@@ -10,6 +10,10 @@ from the taught path is measured on request (:attr:`MotionPlan.deviation`).
 after a ``grasp`` the block nearest the TCP becomes the held object, after ``release``/``open``
 it stays where the TCP put it.
 
+A path that fails (unreachable, collision, limits) is handed to the planner's ``repair``, if it
+has one, which may plan it differently where the taught shape does not matter
+(:mod:`executive.motion.repair`); the plan lists what was changed in :attr:`MotionPlan.repairs`.
+
 Nothing is sent anywhere: the step nodes send a :class:`MotionPlan`'s items to the robot, and send
 nothing when :meth:`TrajectoryPlanner.plan` raises :class:`PlanningError`.
 """
@@ -18,7 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 
@@ -31,6 +35,9 @@ from handloop.executive.motion.limits import Limits
 from handloop.executive.motion.timing import TimeParametrizer, TimingError
 from handloop.executive.robot import JointTrajectory, sample_times
 from handloop.executive.segment import CartesianPath, GripperAction, Part
+
+if TYPE_CHECKING:
+    from handloop.executive.motion.repair import Repaired
 
 FailureKind = Literal["unreachable", "collision", "limits"]
 STAGES = ("waypoints", "ik", "timing", "collision")
@@ -71,6 +78,7 @@ class MotionPlan:
     # What the deviation report is computed from, when first asked for.
     _paths: list[tuple] = field(default_factory=list, repr=False)
     _deviation: dict[str, float] | None = field(default=None, repr=False)
+    repairs: list[str] = field(default_factory=list)  # what a repair changed, per repaired path
 
     @property
     def deviation(self) -> dict[str, float]:
@@ -91,6 +99,13 @@ class MotionPlan:
         return sum(tr.duration for tr in self.trajectories)
 
 
+class PathRepair(Protocol):
+    """Another plan for a path that failed as adapted, or None (:mod:`executive.motion.repair`)."""
+
+    def repair(self, planner: "TrajectoryPlanner", step: str, part: CartesianPath, q: np.ndarray, scene: PlanningScene,
+               allowed: AllowedContacts, ms: dict, dev: list, counts: dict, why: str) -> "Repaired | None": ...
+
+
 class TrajectoryPlanner:
     """Turns rule parts into time-stamped joint trajectories for one arm.
 
@@ -99,8 +114,9 @@ class TrajectoryPlanner:
     """
 
     def __init__(self, limits: Limits | None = None, speed: float = 1.0, ik_options: IKOptions = IKOptions(),
-                 clearance: float = 0.005, panda: ArmKinematics | None = None) -> None:
+                 clearance: float = 0.005, panda: ArmKinematics | None = None, repair: "PathRepair | None" = None) -> None:
         self.panda = panda or ArmKinematics()
+        self.repair = repair  # asked for another plan of a path that fails as adapted (None: refuse)
         limits = limits or Limits.of(self.panda.robot)
         self.limits = limits
         self.speed = speed
@@ -117,6 +133,7 @@ class TrajectoryPlanner:
         counts = {"waypoints": 0, "samples": 0, "fcl_queries": 0, "ruckig_calls": 0}
         q = np.asarray(q_start, float).copy()
         items: list[JointTrajectory | GripperAction] = []
+        repairs: list[str] = []
         queries0 = self.collision.checks
         for part in parts:
             if isinstance(part, GripperAction):
@@ -125,14 +142,23 @@ class TrajectoryPlanner:
                 continue
             if not isinstance(part, CartesianPath):
                 raise TypeError(f"{step}: part {part!r} is neither a CartesianPath nor a GripperAction")
-            done = self._path(step, part, q, scene, allowed, ms, dev, counts)
+            try:
+                done = self._path(step, part, q, scene, allowed, ms, dev, counts)
+            except PlanningError as e:
+                fixed = self.repair.repair(self, step, part, q, scene, allowed, ms, dev, counts, e.kind) if self.repair else None
+                if fixed is None:
+                    raise
+                items += fixed.trajectories
+                q = fixed.q_end
+                repairs.append(fixed.note)
+                continue
             if done is not None:
                 items.append(done[0])
                 q = done[1]
         counts["fcl_queries"] = self.collision.checks - queries0
         ms["total"], ms["cpu/total"] = 0.0, 0.0
         _lap(ms, "total", t_start)
-        return MotionPlan(step, items, scene, q, ms, counts, dev)
+        return MotionPlan(step, items, scene, q, ms, counts, dev, repairs=repairs)
 
     # --- one path -----------------------------------------------------------------------
     def _path(self, step: str, part: CartesianPath, q: np.ndarray, scene: PlanningScene, allowed: AllowedContacts,

@@ -1,0 +1,129 @@
+"""Repair a segment that cannot be planned as adapted, keeping its shape where it matters.
+
+A segment adapted to a new placement starts where the robot is, so the DMP spreads the start
+offset over the whole segment (docs/architecture.md, "Every segment starts where the robot is").
+Near and inside a container that shape is what the demonstration taught and must stay; in free
+space it is only a way to get there, and bending it can run an arm joint into its limit or a hand
+into an open lid. :class:`JoinRepair` keeps the parts of a path that run close to something (the
+head, while the TCP is still near where the step started, e.g. a shelf it pulls out of; the tail,
+from where it comes close to the container it enters) and replaces the free-space part between
+them with a straight joint-space motion from the end of the head to an IK solution of the tail's
+first pose, solved from where the arm is and from its home posture (two elbow and wrist postures
+in the null space).
+Every piece is timed and collision-checked like any planned path; the repair is used only when
+all of them pass, and the plan says what was changed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handloop.executive.motion.collision import PlanningScene, SweptMotion
+from handloop.executive.motion.ik import IKError
+from handloop.executive.motion.timing import TimingError
+from handloop.executive.robot import JointTrajectory
+from handloop.executive.segment import CartesianPath
+
+NEAR = 0.06  # m: the TCP this close to an obstacle other than the table is "near" (shape kept)
+JOIN_RAD_S = 0.5  # rad/s: the join's pace on its largest joint move (well below the Panda's limits)
+JOIN_STEP = 0.05  # rad: joint waypoints of the join at most this far apart
+
+
+@dataclass
+class Repaired:
+    """A path planned as head + join + tail: the trajectories in order, the end state, what changed."""
+
+    trajectories: list[JointTrajectory]
+    q_end: np.ndarray
+    note: str
+
+
+def near_mask(T: np.ndarray, scene: PlanningScene, near: float = NEAR) -> np.ndarray:
+    """Per path sample, whether the TCP is within ``near`` of any obstacle but the table."""
+    p = T[:, :3, 3]
+    d = np.full(len(p), np.inf)
+    for o in scene.obstacles:
+        if o.role == "table":
+            continue
+        local = (p - o.T[:3, 3]) @ o.T[:3, :3]  # TCP positions in the box's frame
+        out = np.maximum(np.abs(local) - np.asarray(o.half), 0.0)
+        d = np.minimum(d, np.linalg.norm(out, axis=1))
+    return d < near
+
+
+def free_span(T: np.ndarray, scene: PlanningScene) -> tuple[int, int] | None:
+    """``(h, j)``: samples ``[0, h]`` are the kept head, ``[j, N)`` the kept tail; None if no free part."""
+    near = near_mask(T, scene)
+    far = np.flatnonzero(~near)
+    if len(far) == 0:
+        return None
+    h = max(int(far[0]) - 1, 0)  # the head ends just before the TCP leaves the surroundings of the start
+    j = min(int(far[-1]) + 1, len(T) - 1)  # the tail starts where the TCP comes close for the last time
+    return (h, j) if j - h >= 2 else None
+
+
+class JoinRepair:
+    """Replaces a failed path's free-space part by a joint-space join (see the module doc)."""
+
+    def repair(self, planner, step: str, part: CartesianPath, q: np.ndarray, scene: PlanningScene, allowed,
+               ms: dict, dev: list, counts: dict, why: str) -> Repaired | None:
+        """The repaired plan of ``part`` from joint state ``q``, or None when no candidate passes."""
+        from handloop.executive.motion.planner import PlanningError
+
+        span = free_span(part.T, scene)
+        if span is None:
+            return None
+        h, j = span
+        out: list[JointTrajectory] = []
+        q_h = q
+        if h > 0:
+            try:
+                head = planner._path(step, _slice(part, 0, h + 1), q, scene, allowed, ms, dev, counts)
+            except PlanningError:
+                return None
+            if head is not None:
+                out.append(head[0])
+                q_h = head[1]
+        tail = _slice(part, j, len(part.t))
+        for seed in (q_h, planner.ik.home):  # from where the arm is, and from its home posture
+            try:
+                q_j = planner.ik.solve_pose(part.T[j], seed)
+                join = self._join(planner, f"{part.name}.join", q_h, q_j, scene, allowed, part.t[j] - part.t[h])
+                if join is None:
+                    continue
+                rest = planner._path(step, tail, q_j, scene, allowed, ms, dev, counts)
+            except (IKError, PlanningError):
+                continue
+            items = out + [join] + ([rest[0]] if rest is not None else [])
+            q_end = rest[1] if rest is not None else q_j
+            n = len(part.t)
+            note = (f"{part.name}: taught free-space part (samples {h}-{j} of {n}) replaced by a joint-space join "
+                    f"to the taught entry, shape kept {'before and ' if h > 0 else ''}from the entry on ({why})")
+            return Repaired(items, q_end, note)
+        return None
+
+    @staticmethod
+    def _join(planner, name: str, q_a: np.ndarray, q_b: np.ndarray, scene: PlanningScene, allowed,
+              taught_s: float) -> JointTrajectory | None:
+        """A straight joint-space motion from ``q_a`` to ``q_b``, timed and collision-checked; None if it is not free."""
+        span = float(np.max(np.abs(q_b - q_a)))
+        n = max(2, int(np.ceil(span / JOIN_STEP)) + 1)
+        qs = np.linspace(q_a, q_b, n)
+        t = np.linspace(0.0, max(float(taught_s), span / JOIN_RAD_S, 0.2), n)
+        tcp = np.array([planner.panda.fk(x) for x in qs])
+        try:
+            timed = planner.timing.follow(t, qs, tcp=tcp, speed=planner.speed, name=name)
+        except TimingError:
+            return None
+        world = planner.collision.compile(scene, allowed)
+        motion = SweptMotion.timed(qs, timed.tv, timed.motion, timed.waypoint_times, planner.timing.rate, timed.peaks)
+        if planner.collision.check_path(motion, None, world) is not None:
+            return None
+        return timed.trajectory
+
+
+def _slice(part: CartesianPath, a: int, b: int) -> CartesianPath:
+    """Samples ``[a, b)`` of a path, its time starting at 0 again."""
+    return CartesianPath(part.name, part.t[a:b] - part.t[a], part.T[a:b])

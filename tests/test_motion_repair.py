@@ -1,0 +1,76 @@
+"""Repair instead of refusal: a path's free-space part is replaced, its shape near containers kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handloop.executive import geometry as g
+from handloop.executive.feasibility import check_task
+from handloop.executive.motion.collision import PlanningScene
+from handloop.executive.motion.repair import free_span, near_mask
+from handloop.executive.planning import CLEARANCE, WorldStepPlanner
+from handloop.executive.motion.planner import TrajectoryPlanner
+from handloop.executive.rules import Roles
+from handloop.sim.configurations import BLOCK, SINK, SOURCE, scene_for
+from handloop.sim.session import reproduce
+from handloop.skills.reproduce import LibraryProvider
+
+from tests.taught import observed_world, taught_provider
+
+TASK = "shelf_to_crate"
+SKILL = "shelf_to_crate/shelf/crate/block_1"
+STEPS = ["approach", "pickup", "move", "placedown", "leave", "safemove"]
+# The shelf turned by 32 deg: move, taught for a square shelf, lifts the held block into the board's
+# front edge as it sets off (refused as a collision before the repair).
+TURNED = ((0.58, -0.263, 31.97), (0.603, 0.228, -2.528))
+
+
+def _path(points: np.ndarray) -> np.ndarray:
+    return np.array([g.transform(p=p) for p in points])
+
+
+def test_the_kept_head_and_tail_are_where_the_tcp_is_near_a_container():
+    scene = PlanningScene.from_scene(scene_for("crate_to_crate", 1))
+    crate = scene.obstacle("source/floor").T[:3, 3]
+    z = np.r_[np.linspace(0.03, 0.30, 10), np.linspace(0.30, 0.03, 10)]
+    y = np.r_[np.zeros(10), np.linspace(0.0, 0.56, 10)]
+    T = _path(np.c_[np.full(20, crate[0]), crate[1] + y, z])
+    near = near_mask(T, scene)
+    assert near[0] and near[-1] and not near[9]
+    h, j = free_span(T, scene)
+    assert 0 < h < 9 < j < 19  # from inside the source up out of it, then down into the sink
+    assert not near[h + 1] and not near[j - 1] and near[j]
+
+
+def test_a_path_near_containers_all_the_way_has_nothing_to_repair():
+    scene = PlanningScene.from_scene(scene_for("crate_to_crate", 1))
+    crate = scene.obstacle("source/floor").T[:3, 3]
+    T = _path(np.c_[np.full(5, crate[0]), np.full(5, crate[1]), np.linspace(0.03, 0.06, 5)])
+    assert free_span(T, scene) is None
+
+
+@pytest.fixture(scope="module")
+def provider(tmp_path_factory) -> LibraryProvider:
+    return taught_provider(TASK, tmp_path_factory.mktemp("demo"))
+
+
+@pytest.mark.slow
+def test_a_move_into_the_turned_shelf_board_is_repaired_not_refused(provider):
+    world = observed_world(scene_for(TASK, None, *TURNED))
+    roles = Roles(SOURCE, SINK, BLOCK)
+    plain = check_task(STEPS, world, provider, TrajectoryPlanner(clearance=CLEARANCE), roles, SKILL)
+    assert not plain.ok and plain.failed.step == "move" and "source/board" in plain.failed.reason
+    repaired = check_task(STEPS, world, provider, WorldStepPlanner().planner, roles, SKILL)
+    assert repaired.ok, repaired.reason
+    move = next(r for r in repaired.rules if r.step == "move")
+    assert "joint-space join" in move.repair
+    assert all(r.repair == "" for r in repaired.rules if r.step != "move")  # the rest plans as taught
+
+
+@pytest.mark.slow
+def test_the_repaired_move_succeeds_by_physics_and_the_report_says_what_changed(provider):
+    r = reproduce(TASK, scene_for(TASK, None, *TURNED), provider, SKILL)
+    assert r.success, r.reasons
+    assert r.collisions == []
+    assert "move: " in r.feasibility["rules"][2]["repair"]
