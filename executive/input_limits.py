@@ -104,23 +104,28 @@ def gunzip_limited(data: bytes, limit: str, error: type[Exception], where: str) 
     allowed to grow past the limit before it is refused.
     """
     cap = int(globals()[limit])
-    out = bytearray()
+    out: list[bytes] = []  # joined once at the end: a growing bytearray would copy itself
+    size = 0
     rest = data
     try:
         while rest:  # a gzip file may hold several members, one after the other
             d = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
             chunk = rest
-            while chunk:
-                out += d.decompress(chunk, cap + 1 - len(out))
-                if len(out) > cap:
+            while True:
+                piece = d.decompress(chunk, min(cap + 1 - size, 1 << 20))
+                out.append(piece)
+                size += len(piece)
+                if size > cap:
                     raise error(f"{where}: {refusal(f'decompresses to more than {cap} bytes', limit)}")
                 chunk = d.unconsumed_tail
+                if d.eof or not (chunk or piece):  # the member ended, or all input read and nothing pending
+                    break
             if not d.eof:
                 raise error(f"{where}: truncated or corrupt gzip data (the stream ends early)")
             rest = d.unused_data
     except zlib.error as e:
         raise error(f"{where}: truncated or corrupt gzip data ({e})") from None
-    return bytes(out)
+    return b"".join(out)
 
 
 def parse_json(text: bytes | str, error: type[Exception], where: str, finite: bool = False) -> Any:

@@ -117,7 +117,7 @@ MAX_LOG_TIME_S = 365 * 24 * 3600.0
 
 def _time(v: object, where: str) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= MAX_LOG_TIME_S:
-        shown = type(v).__name__ if isinstance(v, (list, dict)) or v is None else repr(v)[:40]
+        shown = "null" if v is None else (f"a JSON {type(v).__name__}" if isinstance(v, (list, dict, str)) else repr(v)[:40])
         raise LogError(f"{where}: t must be a time in seconds between 0 and {MAX_LOG_TIME_S:g}, got {shown}")
     return float(v)
 

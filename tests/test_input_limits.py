@@ -267,7 +267,7 @@ def test_a_marker_file_with_nan_is_refused_when_loaded(tmp_path: Path):
 # --- transition logs ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("line, message", [
-    ('{"t": null, "node": "/a", "from": "INVALID", "to": "RUNNING"}', "t must be a time in seconds .* got NoneType"),
+    ('{"t": null, "node": "/a", "from": "INVALID", "to": "RUNNING"}', "t must be a time in seconds .* got null"),
     ('{"t": 1e400, "node": "/a", "from": "INVALID", "to": "RUNNING"}', "got inf"),
     ('{"t": ' + "9" * 400 + ', "node": "/a", "from": "INVALID", "to": "RUNNING"}', "an integer of 400 digits"),
     ('{"t": 1e300, "node": "/a", "from": "INVALID", "to": "RUNNING"}', "got 1e\\+300"),
@@ -301,3 +301,12 @@ def test_a_scene_file_is_read_within_the_limits(tmp_path: Path):
         Scene.load(path)
     with pytest.raises(SceneError, match="absent.json: cannot read: no such file"):
         Scene.load(tmp_path / "absent.json")
+
+
+@pytest.mark.parametrize("n", [0, 1, (1 << 20) + 7, (3 << 20) + 1])
+def test_gzip_streams_of_any_length_and_several_members_decompress_whole(n: int):
+    raw = np.random.default_rng(n).integers(0, 256, n // 2, dtype=np.uint8).tobytes() + b"a" * (n - n // 2)
+    data = gzip.compress(raw) + gzip.compress(b"xyz")  # output chunks end inside the first member
+    assert input_limits.gunzip_limited(data, "MAX_DEMO_JSON_BYTES", ValueError, "w") == raw + b"xyz"
+    with pytest.raises(ValueError, match="w: truncated or corrupt gzip data"):
+        input_limits.gunzip_limited(data[:-30], "MAX_DEMO_JSON_BYTES", ValueError, "w")
