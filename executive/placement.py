@@ -65,14 +65,19 @@ def _pose_problem(c: ContainerSpec) -> str | None:
     return None
 
 
+def _m(v: float) -> str:
+    """A length (m) for a message: mm resolution, or in powers of ten when absurdly large."""
+    return f"{v:.3f}" if abs(v) < 1e4 else f"{v:.3g}"
+
+
 def _table_problem(c: ContainerSpec, table: TableSpec) -> str | None:
     corners = footprint(c)
     lo, hi = corners.min(axis=0), corners.max(axis=0)
     (x0, x1), (y0, y1) = table.x, table.y
     if lo[0] >= x0 and hi[0] <= x1 and lo[1] >= y0 and hi[1] <= y1:
         return None
-    return (f"container {c.id!r} at ({c.pose[0]:.3f}, {c.pose[1]:.3f}) stands off the table: its footprint spans "
-            f"x {lo[0]:.3f}..{hi[0]:.3f}, y {lo[1]:.3f}..{hi[1]:.3f} m, the table x {x0:.3f}..{x1:.3f}, y {y0:.3f}..{y1:.3f} m")
+    return (f"container {c.id!r} at ({_m(c.pose[0])}, {_m(c.pose[1])}) stands off the table: its footprint spans "
+            f"x {_m(lo[0])}..{_m(hi[0])}, y {_m(lo[1])}..{_m(hi[1])} m, the table x {_m(x0)}..{_m(x1)}, y {_m(y0)}..{_m(y1)} m")
 
 
 def _reach_problem(c: ContainerSpec, robot: RobotModel) -> str | None:

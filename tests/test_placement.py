@@ -14,7 +14,7 @@ TASK = "crate_to_crate"
 @pytest.mark.parametrize("source, words", [
     ((0.55, 0.28, 0.0), "containers 'source' and 'sink' overlap"),  # the sink's own pose
     ((0.55, 0.18, 30.0), "containers 'source' and 'sink' overlap"),  # turned into it
-    ((1e300, 0.0, 0.0), "container 'source' at (1000000"),  # off the table (the sim went unstable)
+    ((1e300, 0.0, 0.0), "container 'source' at (1e+300, 0.000) stands off the table: its footprint spans x 1e+300..1e+300"),  # was unstable
     ((0.75, -0.5, 90.0), "is out of the panda's reach: its floor's centre is 0.958 m from the shoulder"),
     ((0.55, -0.28, 1e9), "container 'source': yaw must be within +-360 deg, got 1e+09 deg"),
     ((float("nan"), -0.28, 0.0), "container 'source': pose must be finite numbers"),
