@@ -6,7 +6,7 @@ their bounds (which also rejects NaN and infinities), and payloads no larger tha
 kind allows; anything else raises :class:`MessageError` naming the message and the field, e.g.
 ``state: Expected `array` of length 7, got 6 - at `$.q```. docs/protocol.md is the reference.
 
-The schemas are msgspec structs: the one decode both parses and validates, in about 10 us for
+The schemas are msgspec structs: the one decode both parses and validates, in 1-3 us for
 a state message (measured by ``handloop bench zenoh``), so the 1 kHz state stream can afford it.
 """
 
