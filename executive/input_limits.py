@@ -184,19 +184,16 @@ def _constant(text: str) -> float:
 def json_depth(value: Any, stop: int) -> int:
     """How deeply ``value``'s arrays and objects nest (a scalar: 0), counted up to ``stop + 1``."""
     deepest = 0
-    stack: list[tuple[Any, int]] = [(value, 0)]
-    while stack:
-        v, depth = stack.pop()
-        if isinstance(v, dict):
-            v = v.values()
-        elif not isinstance(v, list):
-            continue
-        depth += 1
-        if depth > deepest:
-            deepest = depth
-            if deepest > stop:
-                return deepest
-        stack.extend((c, depth) for c in v if isinstance(c, (list, dict)))
+    level: list[Any] = [value] if type(value) in (list, dict) else []
+    while level and deepest <= stop:  # one pass per level; the types of a level are looked at in C
+        deepest += 1
+        below: list[Any] = []
+        for v in level:
+            items = v.values() if type(v) is dict else v
+            kinds = set(map(type, items))
+            if list in kinds or dict in kinds:
+                below.extend(c for c in items if type(c) in (list, dict))
+        level = below
     return deepest
 
 
