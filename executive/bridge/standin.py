@@ -19,9 +19,10 @@ import numpy as np
 from handloop.executive.bridge.link import DEFAULT_ENDPOINT, open_session
 from handloop.executive.bridge.server import RobotServer
 from handloop.executive.robot import WallClock
+from handloop.executive.robot_model import PANDA
 from handloop.executive.standin import KinematicRobot
 
-HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+HOME = PANDA.home.copy()  # the stand-in starts where the robot model's arm rests
 
 
 def serve(server: RobotServer, robot: KinematicRobot, clock: WallClock, rate_hz: float, stop: threading.Event) -> None:
