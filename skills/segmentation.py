@@ -406,8 +406,10 @@ def _auto_boundaries(demo: Demonstration, steps: tuple[str, ...], ev: _Events, f
     dwell = [(a, max(b, fingers_done(demo, i, e))) for (a, b), i, e in
              zip((_dwell(f, i, rate) for i in ev.index), ev.index, ev.events)]
     g_idx, r_idx = ev.index[ev.grasp], ev.index[ev.release]
-    between = slice(g_idx, r_idx)
-    peak = g_idx + int(np.argmax(f.speed[between])) if r_idx > g_idx else g_idx
+    # The middle of the transfer: where the TCP, on its way from the source to the sink, comes
+    # nearer the sink (not its fastest part: a careful teacher lifts as fast as it travels).
+    over = [i for i in range(g_idx, r_idx + 1, max(1, int(0.01 * rate))) if _near(demo, i) == "sink"]
+    peak = over[0] if over else g_idx + int(np.argmax(f.speed[g_idx:r_idx])) if r_idx > g_idx else g_idx
 
     def first_events(step: str) -> int:
         """Sample where a rule's own gripper work begins (its first event's dwell)."""

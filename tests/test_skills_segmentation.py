@@ -154,3 +154,21 @@ def test_a_slow_start_of_the_retreat_is_one_rest_then_one_motion():
     seg = segment(demo)
     safemove = next(b for b in seg.boundaries if b.step == "safemove")
     assert np.linalg.norm(demo.position[safemove.index] - end) < 2e-3
+
+
+def test_a_lift_faster_than_the_transfer_does_not_move_the_transfer():
+    """The middle of the transfer is where the TCP comes nearer the sink, not its fastest part:
+    a teacher who jerks the block up out of the source (1 m/s) and carries it slowly across
+    still gets move and placedown where they are (both used to land in the lift)."""
+    demo = make_demo("crate_to_crate", seed=5)
+    g = demo.index_at(demo.events[0].t)
+    z = demo.position[:, 2]
+    a = g + int(np.argmax(z[g:] > z[g] + 1e-4)) - 1
+    b = a + int(np.argmax(z[a:] >= z[g] + 0.22 - 1e-4))
+    p0, p1 = demo.position[a].copy(), demo.position[b].copy()
+    u = np.clip((demo.t[a : b + 1] - demo.t[a]) / 0.4, 0.0, 1.0)
+    demo.position[a : b + 1] = p0 + (10 * u**3 - 15 * u**4 + 6 * u**5)[:, None] * (p1 - p0)
+    seg = segment(demo, auto=True)
+    for b_ in seg.boundaries:
+        if b_.step in ("move", "placedown"):
+            assert b_.offset_mm < 5.0, (b_.step, b_.offset_s, b_.offset_mm)  # (in the rest after the lift)
