@@ -119,7 +119,7 @@ def _rate(fn, seconds: float = 0.3) -> float:
 def _ruckig_call(planner: TrajectoryPlanner) -> None:
     """One time-synchronised ruckig call as the timing makes it for a start that is not at rest."""
     q1 = PANDA.home + 0.05
-    planner.timing._ruckig(0, (PANDA.home, np.full(7, 0.1), np.zeros(7)), (q1, np.full(7, 0.05), np.zeros(7)), 0.2, True)
+    planner.timing.profiles.phases((PANDA.home, np.full(7, 0.1), np.zeros(7)), (q1, np.full(7, 0.05), np.zeros(7)), 0.2, True)
 
 
 def collision_rates(planner: TrajectoryPlanner, scene: Scene, q: np.ndarray) -> dict[str, float]:

@@ -1,10 +1,10 @@
 """Dynamic Movement Primitives for TCP position and orientation (paper 2.3; docs/dmp.md).
 
-Public API (scripts outside handloop use exactly these names)::
+Public API::
 
-    dmp = PositionDMP.fit(t, y, n_basis=30)       # t (T,), y (T, d)
+    dmp = PositionDMP.fit(t, y, n_basis=30, method="forcing")     # t (T,), y (T, d)
     t, y = dmp.rollout(start=None, goal=None, duration=None, dt=0.001)
-    qdmp = QuaternionDMP.fit(t, q, n_basis=30)    # q (T, 4) unit quaternions w, x, y, z
+    qdmp = QuaternionDMP.fit(t, q, n_basis=30, method="forcing")  # q (T, 4) unit quaternions w, x, y, z
     t, q = qdmp.rollout(start=None, goal=None, duration=None, dt=0.001)
 
 Formulation (why: docs/dmp.md). Per degree of freedom, with ``tau`` the duration::
@@ -15,7 +15,9 @@ The phase ``s`` runs from 1 at the start to exactly 0 at ``t = tau``; the goal-a
 ``-K (g - x0) s`` (Pastor et al. 2009) makes a new start or goal blend in smoothly, and the forcing
 term ``f`` is in absolute units (not scaled by ``g - x0``), so a new start/goal moves the learned
 shape instead of stretching or mirroring it. ``f`` is a weighted sum of compactly supported radial
-basis functions (cubic B-spline kernels) placed uniformly in time.
+basis functions (cubic B-spline kernels) placed uniformly in time. Its weights are fitted one of
+two ways (:data:`FIT_METHODS`): from the demonstration's velocity and acceleration (``forcing``),
+or as the weights whose rollout comes closest to the samples (``trajectory``).
 
 The system is linear: ``x`` is a critically damped low-pass filter of the reference
 ``u = g - (g - x0) s + f(s)``. The rollout integrates it exactly (first-order-hold

@@ -111,10 +111,6 @@ class LibraryProvider:
     def skill(self, ref: str) -> Skill:
         return self._skills.get(ref, "segmented")
 
-    def clear_cache(self) -> None:
-        """Forget resolved skills (after the library changed)."""
-        self._skills.clear()
-
     def parts(self, skill: str, step: str, frames: Frames, tcp_now: np.ndarray) -> list[Part]:
         sk = self._skills.get(skill, "segmented")
         rule = sk.rule(step)

@@ -1,8 +1,9 @@
 """Collision model: the robot model's arm (and what it holds) against the scene's boxes; python-fcl decides.
 
 Robot geometry is the URDF's own collision geometry: each link's collision mesh as an FCL
-convex hull (the example-robot-data meshes are convex to within 1 mm, so the hull is the mesh)
-and the fingers' eight URDF boxes, placed by pinocchio's FK. The held object is a box attached to
+convex shape of its vertices and triangles (the example-robot-data meshes are convex to within
+1 mm) and the fingers' eight URDF boxes, placed at the gripper's opening; pinocchio's FK places
+the links. The held object is a box attached to
 the TCP. The scene is boxes (:class:`~executive.scene.BoxPart`): table, container parts, lids at
 their angles, and free blocks named by their block id (role ``"block"``).
 
@@ -267,14 +268,13 @@ class _World:
 class CollisionChecker:
     """Checks joint-space paths of one arm (:class:`ArmKinematics`) against planning scenes."""
 
-    def __init__(self, panda: ArmKinematics, clearance: float = 0.005, min_segment: float = 5e-4) -> None:
+    def __init__(self, panda: ArmKinematics, clearance: float = 0.005) -> None:
         self.panda = panda
         robot = panda.robot
         self._gripper = frozenset(robot.gripper_bodies)
         # Contacts that are never collisions: the base stands on the table.
         self._mount = frozenset({(robot.base_link, "table")})
         self.clearance = clearance
-        self.min_segment = min_segment
         self._geoms = urdf_collision_geoms(panda.urdf)
         self._links = [self._link_body(name) for name in self._geoms if name not in panda.robot.finger_links]
         self._finger_cache: dict[float, list[_Body]] = {}
@@ -499,17 +499,6 @@ class CollisionChecker:
             if d < self.clearance:
                 hits.append(Hit(0, False, world.bodies[b].name, world.names[o], d))
         return hits
-
-    def min_distance(self, q: np.ndarray, world: _World) -> tuple[float, str, str]:
-        """Exact smallest (distance, body, obstacle) over the non-allowed pairs at ``q``."""
-        joints = self.panda.joint_poses(q)
-        best = (np.inf, "", "")
-        for b in range(len(world.bodies)):
-            for o in np.flatnonzero(world.blocked[b]):
-                d = self._distance(joints, world, b, int(o))
-                if d < best[0]:
-                    best = (d, world.bodies[b].name, world.names[o])
-        return best
 
     def _frames(self, q: np.ndarray) -> np.ndarray:
         """(M, 8, 4, 4) joint frames at configurations ``q`` (M, 7), by pinocchio's FK."""

@@ -8,7 +8,7 @@ every trajectory below ``margin`` times the published limits.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -78,10 +78,6 @@ class Limits:
         return self.margin * self.cart_a_published
 
     @property
-    def cart_j(self) -> float:
-        return self.margin * self.cart_j_published
-
-    @property
     def rot_v(self) -> float:
         return self.margin * self.rot_v_published
 
@@ -93,6 +89,3 @@ class Limits:
     @property
     def q_hi(self) -> np.ndarray:
         return self.q_max - self.position_margin
-
-    def with_margin(self, margin: float) -> "Limits":
-        return replace(self, margin=margin)

@@ -13,18 +13,20 @@ Method:
    ends at rest, so rules join continuously. A pause at either end of the path is a hold.
 2. **ruckig where the spline cannot start**: from a state that is not rest (given velocity or
    acceleration, possibly outside the limits, which ruckig brakes first) into the spline's
-   state at waypoint 1, one time-synchronised call, no faster than the scaled interval; and for
+   state at waypoint 1, one time-synchronised call, no faster than the scaled interval, read as
+   phases by :mod:`.ruckig_profiles` (the only module that touches ruckig's internals); and for
    :func:`stop_trajectory`. ruckig guarantees the limits there.
 3. **Pieces, not samples**: the result is :class:`~executive.motion.piecewise.JerkPieces`; the
    1 kHz samples the robot needs are evaluated from them when the trajectory is executed
    (:meth:`executive.robot.JointTrajectory.lazy`), and the collision check evaluates only what
-   it needs. Position limits are checked from the pieces' exact joint travel.
+   it needs. Position limits are checked against a bound on each interval's excursion from its
+   joint travel (exact for at most one turning point per interval).
 
-The first design called ruckig for every waypoint interval. That cost about 40 us per call from
-Python plus reading its profiles, and its time-synchronised profiles for a small motion over a
-given duration accelerate and brake at the acceleration limit (measured: 4.5-12 rad/s^2 bursts
-in end intervals whose motion was a few mrad), while inside the path the spline's states are
-what ruckig was asked to reach anyway.
+Why not ruckig for every waypoint interval: a call costs about 40 us from Python plus reading
+its profile, and its time-synchronised profiles for a small motion over a given duration
+accelerate and brake at the acceleration limit (measured: 4.5-12 rad/s^2 bursts in end
+intervals whose motion was a few mrad), while inside the path the spline's states are what
+ruckig would be asked to reach anyway.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ except ImportError:  # pragma: no cover - pinocchio always brings eigenpy
 from handloop.executive.motion.kinematics import pose_error
 from handloop.executive.motion.limits import Limits
 from handloop.executive.motion.piecewise import JerkPieces, shared
+from handloop.executive.motion.ruckig_profiles import ProfileError, SynchronisedProfiles
 from handloop.executive.robot import JointTrajectory
 
 RATE = 1000.0  # Hz, the Panda's control rate
@@ -188,15 +191,7 @@ class TimeParametrizer:
         self.rate = rate
         self.dt = 1.0 / rate
         self._otg = ruckig.Ruckig(self.n, self.dt)
-        self._inp = ruckig.InputParameter(self.n)
-        self._traj = ruckig.Trajectory(self.n)
-        inp = self._inp
-        inp.max_velocity = limits.dq.tolist()
-        inp.max_acceleration = limits.ddq.tolist()
-        inp.max_jerk = limits.dddq.tolist()
-        # Continuous durations: ruckig's discrete mode can jump to a far longer duration when
-        # the rounded one falls into a DOF's blocked interval (measured: 27 ms -> 655 ms).
-        inp.synchronization = ruckig.Synchronization.Time
+        self.profiles = SynchronisedProfiles(self.n, limits, self.dt)
         self._inv_v = 1.0 / (HEADROOM_V * limits.dq)
         self._inv_a = 1.0 / (HEADROOM_A * limits.ddq)
         self._inv_j = 1.0 / (HEADROOM_A * limits.dddq)
@@ -309,26 +304,11 @@ class TimeParametrizer:
         return TimedPath(traj, motion, wt, k, int(braking), tv, q, fp, end)
 
     def _ruckig(self, i: int, start: tuple, target: tuple, duration: float, braking: bool) -> tuple[float, np.ndarray]:
-        """ruckig's time-synchronised profile from state ``start`` to ``target``.
-
-        Returns its duration and (7, 5, K) per joint: phase durations, and the position,
-        velocity, acceleration and jerk each phase starts with. ``braking``: read ruckig's
-        brake pre-phases too (only a start state outside the limits has them).
-        """
-        inp, traj = self._inp, self._traj
-        inp.current_position, inp.current_velocity, inp.current_acceleration = (x.tolist() for x in start)
-        inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
-        inp.minimum_duration = float(duration)
+        """ruckig's time-synchronised profile as phases (:meth:`SynchronisedProfiles.phases`)."""
         try:
-            self._otg.calculate(inp, traj)
-        except (ruckig.RuckigError, RuntimeError) as e:
-            raise TimingError(i, f"ruckig: {str(e).strip()}") from None
-        if braking:
-            rows = [(*b.t, *pr.t, *b.p, *pr.p[:7], *b.v, *pr.v[:7], *b.a, *pr.a[:7], *b.j, *pr.j)
-                    for pr in traj.profiles[0] for b in (pr.brake,)]
-        else:
-            rows = [(*pr.t, *pr.p[:7], *pr.v[:7], *pr.a[:7], *pr.j) for pr in traj.profiles[0]]
-        return float(traj.duration), np.array(rows).reshape(self.n, 5, -1)
+            return self.profiles.phases(start, target, duration, braking)
+        except ProfileError as e:
+            raise TimingError(i, f"ruckig: {e}") from None
 
     def _still(self, q: np.ndarray, name: str) -> TimedPath:
         z = np.zeros((1, self.n))
