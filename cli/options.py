@@ -23,5 +23,7 @@ def json_output(parser: argparse.ArgumentParser, what: str = "the result") -> No
 def check_writable(**outputs: str | None) -> None:
     """Refuse an output file (``--log``, ``--video``, ...) whose folder does not exist, before any work."""
     for option, path in outputs.items():
-        if path and not Path(path).parent.exists():
-            raise CommandError(f"--{option} {path}: folder {Path(path).parent} does not exist")
+        folder = Path(path).parent if path else None
+        if folder is not None and not folder.is_dir():
+            why = "is not a folder" if folder.exists() else "does not exist"
+            raise CommandError(f"--{option} {path}: folder {folder} {why}")

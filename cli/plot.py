@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from handloop.cli import options
 from handloop.cli.errors import CommandError
 
 NAME = "plot"
@@ -24,6 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from handloop.skills.plot import plot_demos
     from handloop.skills.segmentation import SegmentationError, segment
 
+    options.check_writable(out=args.out)
     demos, segs = [], []
     for path in args.demos:
         demo = Demonstration.load(path)

@@ -85,6 +85,7 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    options.check_writable(out=args.out)
     with SkillLibrary(args.library) as lib:
         sk = lib.get(args.id)
     text = json.dumps(sk.to_dict(), indent=1) + "\n"

@@ -1,0 +1,121 @@
+"""Every subcommand against bad input: a non-zero exit, one line naming the reason, no traceback.
+
+The table covers each kind of bad input: missing files and folders, malformed and foreign JSON,
+libraries that are not libraries, skills that do not exist, bad poses, bad tree XML, bad camera
+and log files, and usage errors (exit code 2). None of these rows runs the sim: each is refused
+before any work.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import pytest
+from skills_synth import make_demo
+
+from handloop.cli import COMMANDS, main
+
+# (argv with {d} for the fixture folder, exit code, text the one line must contain)
+BAD = [
+    ("demo --config 9", 2, "handloop demo: --config must be 1-8 or 'all', got '9'"),
+    ("demo --task nope", 2, "handloop demo: argument --task: invalid choice: 'nope'"),
+    ("demo --log {d}/none/x.jsonl --library {d}/s.db", 1, "handloop demo: --log {d}/none/x.jsonl: folder {d}/none does not exist"),
+    ("demo --video {d}/junk.db/x.mp4 --library {d}/s.db", 1, "folder {d}/junk.db is not a folder"),
+    ("teach --task crate_to_crate --out {d}/adir", 1, "handloop teach: --out {d}/adir is a directory"),
+    ("teach --task crate_to_crate --out {d}/none/x.json", 1, "handloop teach: --out {d}/none/x.json: folder {d}/none does not exist"),
+    ("teach --task crate_to_crate --config 12 --out {d}/x.json", 2, "handloop teach: argument --config: invalid choice: 12"),
+    ("teach --task crate_to_crate", 2, "handloop teach: the following arguments are required: --out"),
+    ("learn {d}/missing.json --library {d}/s.db", 1, "handloop learn: {d}/missing.json: cannot read: no such file"),
+    ("learn {d}/malformed.json --library {d}/s.db", 1, "handloop learn: {d}/malformed.json:1: not valid JSON"),
+    ("learn {d}/foreign.json --library {d}/s.db", 1, "not a handloop demonstration"),
+    ("learn {d}/bigint.json --library {d}/s.db", 1, "handloop learn: {d}/bigint.json: an integer of 400 digits"),
+    ("learn {d}/deep.json --library {d}/s.db", 1, "handloop learn: {d}/deep.json: JSON nested deeper"),
+    ("learn {d}/broken.json.gz --library {d}/s.db", 1, "handloop learn: {d}/broken.json.gz: truncated or corrupt gzip"),
+    ("learn {d}/good.json --library {d}/junk.db", 1, "handloop learn: {d}/junk.db: not an SQLite skill library"),
+    ("learn", 2, "handloop learn: the following arguments are required: DEMO"),
+    ("skills list --library {d}/junk.db", 1, "handloop skills: {d}/junk.db: not an SQLite skill library"),
+    ("skills show 42 --library {d}/ok.db", 1, "handloop skills: no skill with id 42 in {d}/ok.db"),
+    ("skills show one --library {d}/ok.db", 2, "handloop skills: argument id: invalid int value: 'one'"),
+    ("skills remove 42 --library {d}/ok.db", 1, "handloop skills: no skill with id 42"),
+    ("skills export 1 --library {d}/ok.db --out {d}/none/x.json", 1, "handloop skills: --out {d}/none/x.json: folder {d}/none does not exist"),
+    ("skills export 42 --library {d}/ok.db", 1, "handloop skills: no skill with id 42"),
+    ("skills", 2, "handloop skills: the following arguments are required: ACTION"),
+    ("run --task crate_to_crate --library {d}/empty.db", 1, "handloop run: no skill for crate_to_crate (crate -> crate, object block_1): teach-in needed"),
+    ("run --task crate_to_crate --library {d}/junk.db", 1, "handloop run: {d}/junk.db: not an SQLite skill library"),
+    ("run --task crate_to_crate --source-pose a,b --library {d}/s.db", 1, "handloop run: --source-pose: expected x,y,yaw_deg"),
+    ("run --task crate_to_crate --source-pose= --library {d}/s.db", 1, "handloop run: --source-pose: expected x,y,yaw_deg (metres, degrees), got ''"),
+    ("run --task crate_to_crate --sink-pose 0.5,nan,0 --library {d}/s.db", 1, "handloop run: --sink-pose: x, y and yaw must be finite numbers"),
+    ("run --task crate_to_crate --config 2 --source-pose 0.5,-0.3,0", 2, "handloop run: give either --config or --source-pose/--sink-pose, not both"),
+    ("run --task crate_to_crate --log {d}/none/x.jsonl --library {d}/s.db", 1, "handloop run: --log {d}/none/x.jsonl: folder {d}/none does not exist"),
+    ("run --task nope", 2, "handloop run: argument --task: invalid choice: 'nope'"),
+    ("plot demo {d}/missing.json --out {d}/x.png", 1, "handloop plot: {d}/missing.json: cannot read: no such file"),
+    ("plot demo {d}/good.json --out {d}/none/x.png", 1, "handloop plot: --out {d}/none/x.png: folder {d}/none does not exist"),
+    ("plot demo {d}/malformed.json --out {d}/x.png", 1, "handloop plot: {d}/malformed.json:1: not valid JSON"),
+    ("tree validate {d}/bad.xml", 1, "{d}/bad.xml:1: unknown node type 'Nope'"),
+    ("tree validate {d}/missing.xml", 1, "{d}/missing.xml:0: cannot read file"),
+    ("tree validate {d}/notxml.xml", 1, "{d}/notxml.xml:1: malformed XML"),
+    ("tree show {d}/bad.xml", 1, "{d}/bad.xml:1: unknown node type 'Nope'"),
+    ("tree", 2, "handloop tree: the following arguments are required"),
+    ("replay {d}/missing.jsonl", 1, "handloop replay: {d}/missing.jsonl: cannot read: no such file"),
+    ("replay {d}/bad.jsonl", 1, "handloop replay: {d}/bad.jsonl:1: not a transition"),
+    ("replay {d}/notjson.jsonl", 1, "not valid JSON"),
+    ("perceive {d}/x.png --camera {d}/missing.json --markers {d}/m.json", 1, "handloop perceive: {d}/missing.json: cannot read: no such file"),
+    ("perceive {d}/x.png --camera {d}/foreign.json --markers {d}/m.json", 1, "handloop perceive: {d}/foreign.json: format must be 'handloop.camera'"),
+    ("perceive {d}/x.png --camera {d}/malformed.json --markers {d}/m.json", 1, "handloop perceive: {d}/malformed.json:1: not valid JSON"),
+    ("perceive {d}/x.png", 2, "handloop perceive: give IMAGE... with --camera CAM and --markers MARKERS, or --task T"),
+    ("perceive {d}/x.png --task crate_to_crate", 2, "handloop perceive: give either image files or --task, not both"),
+    ("bench motion --repeat 0", 2, "handloop bench: --repeat must be at least 1, got 0"),
+    ("bench perception --repeat 0", 2, "handloop bench: --repeat must be at least 1, got 0"),
+    ("bench", 2, "handloop bench: the following arguments are required"),
+    ("experiment study --n 0", 2, "handloop experiment: --n must be at least 1, got 0"),
+    ("experiment study --jobs 0", 2, "handloop experiment: --jobs must be at least 1, got 0"),
+    ("experiment study --out {d}/none/study", 1, "handloop experiment: --out {d}/none/study: folder {d}/none does not exist"),
+    ("experiment study --methods nope", 2, "handloop experiment: argument --methods: invalid choice: 'nope'"),
+    ("experiment", 2, "handloop experiment: the following arguments are required"),
+    ("nope", 2, "handloop: unknown command 'nope'"),
+]
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("bad")
+    (d / "malformed.json").write_text("{not json")
+    (d / "foreign.json").write_text('{"format": "something else", "version": 1}')
+    (d / "bigint.json").write_text('{"format": "handloop.demonstration", "version": ' + "9" * 400 + "}")
+    (d / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (d / "broken.json.gz").write_bytes(gzip.compress(b'{"format": "handloop.demonstration"')[:-8])
+    (d / "junk.db").write_text("no database here" * 50)
+    (d / "bad.jsonl").write_text('{"t": 1}\n')
+    (d / "notjson.jsonl").write_text("nope\n")
+    (d / "bad.xml").write_text('<root BTCPP_format="4"><BehaviorTree ID="A"><Sequence><Nope/></Sequence></BehaviorTree></root>\n')
+    (d / "notxml.xml").write_text("<root>")
+    (d / "adir").mkdir()
+    make_demo("crate_to_crate").save(d / "good.json")
+    assert _main(f"learn {d}/good.json --library {d}/ok.db")[0] == 0
+    return d
+
+
+def _main(line: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        code = main(line.split())
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.parametrize("line, code, reason", BAD, ids=[row[0].split(" {d}")[0] for row in BAD])
+def test_bad_input_is_one_line_naming_the_reason(folder: Path, line: str, code: int, reason: str):
+    got, out, err = _main(line.format(d=folder))
+    assert got == code, err
+    assert "Traceback" not in out + err
+    first = err.strip().splitlines()[0]
+    assert reason.format(d=folder) in first
+    if line != "nope":  # the unknown command also prints the overview
+        assert len(err.strip().splitlines()) == 1, err
+
+
+def test_the_table_covers_every_command():
+    covered = {row[0].split()[0] for row in BAD}
+    assert {c.NAME for c in COMMANDS} <= covered
