@@ -46,7 +46,7 @@ BAD = [
     ("run --task crate_to_crate --library {d}/empty.db", 1, "handloop run: no skill for crate_to_crate (crate -> crate, object block_1): teach-in needed"),
     ("run --task crate_to_crate --library {d}/junk.db", 1, "handloop run: {d}/junk.db: not an SQLite skill library"),
     ("run --task crate_to_crate --source-pose a,b --library {d}/s.db", 1, "handloop run: --source-pose: expected x,y,yaw_deg"),
-    ("run --task crate_to_crate --source-pose= --library {d}/s.db", 1, "handloop run: --source-pose: expected x,y,yaw_deg (metres, degrees), got ''"),
+    ("run --task crate_to_crate --source-pose= --library {d}/s.db", 1, "handloop run: --source-pose: empty; expected x,y,yaw_deg"),
     ("run --task crate_to_crate --sink-pose 0.5,nan,0 --library {d}/s.db", 1, "handloop run: --sink-pose: x, y and yaw must be finite numbers"),
     ("run --task crate_to_crate --config 2 --source-pose 0.5,-0.3,0", 2, "handloop run: give either --config or --source-pose/--sink-pose, not both"),
     ("run --task crate_to_crate --log {d}/none/x.jsonl --library {d}/s.db", 1, "handloop run: --log {d}/none/x.jsonl: folder {d}/none does not exist"),
