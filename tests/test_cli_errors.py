@@ -75,6 +75,10 @@ BAD = [
     ("experiment study --out {d}/none/study", 1, "handloop experiment: --out {d}/none/study: folder {d}/none does not exist"),
     ("experiment study --methods nope", 2, "handloop experiment: argument --methods: invalid choice: 'nope'"),
     ("experiment", 2, "handloop experiment: the following arguments are required"),
+    ("sim", 2, "handloop sim: the following arguments are required"),
+    ("sim serve --task crate_to_crate", 2, "handloop sim: the following arguments are required: --robot"),
+    ("sim serve --robot r1 --task crate_to_crate --state-rate 10", 2, "handloop sim: --state-rate must be at least 250 Hz, got 10"),
+    ("sim serve --robot r1 --task crate_to_crate --config 2 --sink-pose 0.5,0.3,0", 2, "handloop sim: give either --config or --source-pose/--sink-pose, not both"),
     ("nope", 2, "handloop: unknown command 'nope'"),
 ]
 
