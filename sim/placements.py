@@ -90,6 +90,22 @@ def key_poses(skill, frame: str, container_spec: ContainerSpec) -> dict[str, np.
     return {"entry": T[k], "grasp": T[-1]}
 
 
+def open_lids(scene: Scene, skill) -> dict[str, float]:
+    """Each box's lid at the angle the skill's pre_ rule leaves it (where its handle is let go)."""
+    from handloop.executive.feasibility import lid_let_go
+
+    out = {}
+    for frame, cid in (("source", SOURCE), ("sink", SINK)):
+        c = scene.container(cid)
+        rule = skill.rule(f"pre_{frame}")
+        if not c.has_lid or rule is None:
+            continue
+        let_go = [a for a, b in zip(rule.parts, rule.parts[1:]) if getattr(b, "kind", "") in ("release", "open")]
+        if let_go:
+            out[cid] = lid_let_go(c, c.T_world, c.T_world @ let_go[-1].goal)
+    return out
+
+
 def _outer_box(c: ContainerSpec) -> tuple[np.ndarray, np.ndarray]:
     ox, oy, h = c.outer
     return np.array([-ox, -oy, 0.0]), np.array([ox, oy, h])
@@ -98,7 +114,7 @@ def _outer_box(c: ContainerSpec) -> tuple[np.ndarray, np.ndarray]:
 def reachable(task: str, placement: Placement, skill, planner: TrajectoryPlanner) -> Reach:
     """Whether the placement's entry and grasp poses are reachable with clearance (see the module doc)."""
     scene = scene_for(task, None, placement.source, placement.sink)
-    obstacles = PlanningScene.from_scene(scene)
+    obstacles = PlanningScene.from_scene(scene, lid_angles=open_lids(scene, skill))
     world = planner.collision.compile(obstacles, AllowedContacts(frozenset({(GRIPPER, BLOCK)})))
     for frame, cid in (("source", SOURCE), ("sink", SINK)):
         c = scene.container(cid)

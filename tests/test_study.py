@@ -71,3 +71,18 @@ def test_a_tiny_study_writes_one_row_per_run_and_the_same_rows_with_two_workers(
     for name in ("summary.md", "success_vs_yaw.png", "success_vs_offset.png", "causes.png"):
         assert (out / name).stat().st_size > 0
     assert "Wilson 95 %" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_box_with_its_lid_opened_as_taught_is_reachable_at_the_teaching_pose(tmp_path):
+    from handloop.executive.planning import CLEARANCE
+    from handloop.executive.motion.planner import TrajectoryPlanner
+    from handloop.sim.configurations import configuration
+    from handloop.sim.placements import Placement, reachable
+    from handloop.sim.study import teach_style
+    from handloop.skills.rules import Skill
+
+    skill = Skill.from_dict(teach_style("box_to_box", "scripted", 0)["segmented"])
+    taught = Placement(0, *configuration(1).poses("box_to_box"))
+    reach = reachable("box_to_box", taught, skill, TrajectoryPlanner(clearance=CLEARANCE))
+    assert reach.ok, reach.why  # with the lid closed the hand would meet it: every box placement was "unreachable"
