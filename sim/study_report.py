@@ -55,14 +55,15 @@ def summary(rows: list[Row], untaught: dict[tuple[str, str], str], header: str =
             unreachable[(r.task, r.style)].add(r.placement)
     out += ["| task | style | method | reachable placements | success | rate | Wilson 95 % |", "|---|---|---|---|---|---|---|"]
     groups: dict[tuple[str, str, str], list[Row]] = defaultdict(list)
+    studied = {(r.task, r.style, r.method) for r in rows}
     for r in rows:
         if r.reachable:
             groups[(r.task, r.style, r.method)].append(r)
     for (task, style), ps in sorted(placements.items()):
         for m in METHODS:
+            if (task, style, m) not in studied:
+                continue  # a method this study did not run
             g = groups.get((task, style, m), [])
-            if not g and not unreachable[(task, style)]:
-                continue
             k, n = sum(bool(r.success) for r in g), len(g)
             lo, hi = wilson(k, n)
             rate = f"{100 * k / n:.0f} %" if n else "-"

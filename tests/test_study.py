@@ -36,6 +36,20 @@ def test_placements_are_seeded_turned_within_60_degrees_and_apart(task):
     assert yaws.min() < -30 and yaws.max() > 30  # the whole range is used, not the paper's grid
 
 
+def test_the_summary_lists_only_the_methods_a_study_ran():
+    from handloop.sim.placements import Placement
+    from handloop.sim.study import Job, _row
+
+    p = Placement(0, (0.5, -0.3, 0.0), (0.5, 0.3, 0.0))
+    rows = [_row(Job("crate_to_crate", "scripted", 0, p, "segmented"), True, True, "", "", 20.0, 40.0, 5.0, ""),
+            _row(Job("crate_to_crate", "scripted", 0, Placement(1, p.source, p.sink), "segmented"),
+                 False, None, "unreachable", "", 0.0, 0.0, 0.0, "source grasp pose unreachable")]
+    text = summary(rows, {})
+    assert "| crate_to_crate | scripted | segmented | 1 of 2 | 1/1 | 100 % | 21-100 % |" in text
+    assert "frameless" not in text and "unsegmented" not in text
+    assert "- crate_to_crate, scripted: 1 of 2" in text
+
+
 def test_overlapping_footprints_are_not_apart():
     a = container("a", "crate", (0.5, 0.0, 0.0), 0)
     assert not footprints_apart(a, container("b", "crate", (0.5, 0.15, 30.0), 2))
