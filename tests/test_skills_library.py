@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from skills_synth import make_demo
 
-from handloop import skills
 from handloop.skills.learn import learn
 from handloop.skills.library import SCHEMA_VERSION, LibraryError, NoSkill, SkillLibrary, default_library_path
 from handloop.skills.rules import MotionPrimitive
 
-ROOT = Path(skills.__file__).resolve().parent.parent
+# The repository (for the test helpers), not the installed package: CI installs non-editable.
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
