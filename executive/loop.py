@@ -82,23 +82,24 @@ class TickLoop:
             try:
                 self.ctx.refresh()
                 self.root.tick_once()
+                status = self.root.status
+                if self.log is not None:
+                    self.log.record(self.root, clock.now(), self.ctx.world)
+                work = time.perf_counter() - w0
+                max_tick = max(max_tick, work)
+                overruns += work > self.period
+                ticks += 1
+                if self.on_tick is not None:
+                    self.on_tick(ticks)
+                if status in (Status.SUCCESS, Status.FAILURE):
+                    return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3,
+                                      stop_error="; ".join(self.ctx.stop_errors[first_stop_error:]))
+                clock.sleep_until(deadline)
             except BaseException:
-                # Whatever broke (a bug, Ctrl-C), the robot must not keep moving on its own.
+                # Whatever broke (a bug, Ctrl-C during a tick or while waiting for the next one),
+                # the robot must not keep moving on its own.
                 self._halt("aborted by an error", first_stop_error)
                 raise
-            status = self.root.status
-            if self.log is not None:
-                self.log.record(self.root, clock.now(), self.ctx.world)
-            work = time.perf_counter() - w0
-            max_tick = max(max_tick, work)
-            overruns += work > self.period
-            ticks += 1
-            if self.on_tick is not None:
-                self.on_tick(ticks)
-            if status in (Status.SUCCESS, Status.FAILURE):
-                return LoopResult(status, ticks, overruns, clock.now() - t0, max_tick * 1e3,
-                                  stop_error="; ".join(self.ctx.stop_errors[first_stop_error:]))
-            clock.sleep_until(deadline)
 
     def _halt(self, note: str, first_stop_error: int = 0, settle_s: float = 2.0) -> str:
         """Halt every running node (each stops the robot) and wait until the arm is at rest.

@@ -24,6 +24,7 @@ from handloop.executive.log import TransitionLog
 from handloop.executive.loop import TickLoop
 from handloop.executive.registry import Registry
 from handloop.executive.robot import Clock, Robot
+from handloop.executive.robot_model import PANDA, RobotModel
 from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.world import Observation, WorldState
@@ -82,6 +83,7 @@ def run_task(
     *,
     scene: Scene,
     inputs: Mapping[str, str],
+    robot_model: RobotModel = PANDA,
     registry: Registry | None = None,
     services: Mapping[str, Any] | None = None,
     containers_known: bool = True,
@@ -101,6 +103,8 @@ def run_task(
         planner: turns a step's segments into checked trajectories.
         scene: the containers' and objects' geometry (where they stand comes from the sensors).
         inputs: the main tree's blackboard entries: ``source``, ``sink``, ``object``, ``skill``.
+        robot_model: the arm the world state describes (home, gripper range); the planner must
+            have been built for the same model.
         registry: the node types the tree may use (default: every node of the executive).
         services: optional extras for the nodes, e.g. ``{"perception": PerceptionSource}``.
         containers_known: False when nothing is known about the containers until an Observe
@@ -113,7 +117,7 @@ def run_task(
     from handloop.executive.trees import load_tree
 
     wall0 = time.perf_counter()
-    world = WorldState(scene, robot.joint_positions())
+    world = WorldState(scene, robot.joint_positions(), robot=robot_model)
     ctx = Context(world, robot, clock, sensors, planner, segments)
     ctx.services.update(services or {})
     if not containers_known:

@@ -168,3 +168,20 @@ def test_the_sim_robot_names_the_command_each_status_is_about():
     assert len({first, grip, second}) == 3 and st.of(second) is Action.RUNNING and st.of(first) is None
     sim.reset()  # a reset forgets the commands, never reuses their ids
     assert sim.status().of(second) is None and sim.gripper_move(0.08) > second
+
+
+def test_ctrl_c_while_the_loop_waits_for_the_next_tick_halts_the_step_and_stops_the_robot():
+    cell = cell_with(NeverDone)
+    sleep_until, calls = cell.clock.sleep_until, []
+
+    def interrupted_once(t: float) -> None:
+        calls.append(t)
+        if len(calls) == 5:  # approach has sent its path and is waiting for it
+            raise KeyboardInterrupt
+        sleep_until(t)
+
+    cell.clock.sleep_until = interrupted_once
+    with pytest.raises(KeyboardInterrupt):
+        TickLoop(sequence(cell, LOOP), cell.ctx, rate_hz=100).run(timeout_s=30)
+    assert cell.robot.stops >= 1
+    assert cell.ctx.records[-1].name == "approach" and cell.ctx.records[-1].status != "RUNNING"
