@@ -36,3 +36,19 @@ def test_tree_validate_never_prints_a_traceback(tmp_path):
     assert out.returncode == 1
     assert "Traceback" not in out.stdout + out.stderr
     assert f"{bad}:" in out.stdout + out.stderr
+
+
+def test_the_installed_distribution_puts_only_handloop_at_the_top_of_site_packages():
+    from importlib.metadata import distributions
+    from pathlib import Path
+
+    import handloop.executive
+
+    package = Path(handloop.executive.__file__).resolve().parent
+    site = package.parents[1]
+    if (package.parent / "pyproject.toml").is_file():
+        pytest.skip("an editable install (pip install -e): the package is the checkout, not site-packages")
+    (dist,) = [d for d in distributions(path=[str(site)]) if d.metadata["Name"] == "handloop"]
+    top = {f.parts[0] for f in dist.files or []}
+    top = {name for name in top if not name.endswith(".dist-info") and name != ".."}  # ".." is bin/handloop
+    assert top == {"handloop"}, sorted(top)
