@@ -52,3 +52,19 @@ def test_the_installed_distribution_puts_only_handloop_at_the_top_of_site_packag
     top = {f.parts[0] for f in dist.files or []}
     top = {name for name in top if not name.endswith(".dist-info") and name != ".."}  # ".." is bin/handloop
     assert top == {"handloop"}, sorted(top)
+
+
+def test_every_subpackage_of_the_source_folders_is_listed_for_installation():
+    # setuptools installs only the listed packages: a new subfolder left out would be missing from
+    # `pip install .` while an editable install still finds it.
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    conf = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = {
+        ".".join([name, *init.parent.relative_to(root / folder).parts])
+        for name, folder in conf["package-dir"].items()
+        for init in (root / folder).rglob("__init__.py")
+    }
+    assert found == set(conf["packages"])
