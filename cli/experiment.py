@@ -1,9 +1,15 @@
-"""``handloop experiment study``: random placements x teacher styles x methods, judged by physics.
+"""``handloop experiment study|series1|series2``: runs judged by physics.
+
+``study``: random placements x teacher styles x methods.
 
 Writes into ``--out`` (default ``study``): ``runs.csv`` (one row per run), ``summary.md`` (success
 per task, style and method with Wilson 95 % intervals, placements classed unreachable, causes) and
 ``success_vs_yaw.png``, ``success_vs_offset.png``, ``causes.png``. The rows depend only on
 ``--seed`` (not on ``--jobs``). See :mod:`handloop.sim.study`.
+
+``series1`` and ``series2``: the paper's two experiment series (:mod:`handloop.sim.series`), each
+writing ``runs.csv``, ``summary.md`` (the paper's ✓/✗ table with causes) and
+``success_per_configuration.png`` into ``--out``.
 """
 
 from __future__ import annotations
@@ -13,15 +19,16 @@ import time
 from pathlib import Path
 
 from handloop.cli.errors import CommandError, UsageError
-from handloop.sim.configurations import TASKS
+from handloop.sim.configurations import CONFIGURATIONS, TASKS
+from handloop.sim.series import SERIES1_METHODS, SERIES2_METHODS, grid
 from handloop.sim.study import METHODS
 
 NAME = "experiment"
-HELP = "run a study: random placements x teacher styles x methods"
+HELP = "run a study (random placements) or the paper's experiment series 1 and 2"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="experiment", required=True, metavar="{study}")
+    sub = parser.add_subparsers(dest="experiment", required=True, metavar="{study,series1,series2}")
     s = sub.add_parser("study", help="random placements of source and sink, every method, judged by physics")
     s.add_argument("--task", default="all", choices=(*TASKS, "all"), help="task kind, or 'all' three (default)")
     s.add_argument("--n", type=int, default=20, help="random placements per task kind (default 20)")
@@ -34,19 +41,49 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--out", default="study", metavar="DIR", help="folder for runs.csv, summary.md and the plots (default ./study)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
+    s1 = sub.add_parser("series1", help="the paper's series 1: every task kind taught in configuration 1, reproduced in 1-8")
+    s1.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="task kinds (default: all three)")
+    s1.add_argument("--configs", nargs="+", type=int, default=sorted(CONFIGURATIONS), metavar="N",
+                    help="the paper's configurations to reproduce in (default 1-8)")
+    _series_arguments(s1, SERIES1_METHODS, "series1")
+    s2 = sub.add_parser("series2", help="the paper's series 2 (Table 2): shelf_to_crate, segmented vs unsegmented, "
+                                        "source on a 3 x 3 grid of +-10 cm")
+    s2.add_argument("--configs", nargs="+", type=int, default=[p.number for p in grid()], metavar="N",
+                    help="grid points to reproduce at (default 1-9; 1 is the centre, configuration 1)")
+    _series_arguments(s2, SERIES2_METHODS, "series2")
+
+
+def _series_arguments(parser: argparse.ArgumentParser, methods: tuple[str, ...], default_out: str) -> None:
+    parser.add_argument("--methods", nargs="+", default=list(methods), choices=METHODS,
+                        help=f"methods to reproduce with (default: {' '.join(methods)}; frameless is segmented_no_frames)")
+    parser.add_argument("--perception", default="truth", choices=("truth", "camera"),
+                        help="container poses from physics (truth, default) or the rendered camera")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the teacher (default 0)")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1); results do not depend on it")
+    parser.add_argument("--out", default=default_out, metavar="DIR",
+                        help=f"folder for runs.csv, summary.md and the plot (default ./{default_out})")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+
+def _out_dir(text: str) -> Path:
+    out = Path(text)
+    if not out.parent.exists():
+        raise CommandError(f"--out {out}: folder {out.parent} does not exist")
+    out.mkdir(exist_ok=True)
+    return out
+
 
 def run(args: argparse.Namespace) -> int:
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.experiment != "study":
+        return _run_series(args)
     from handloop.sim.study import run_study
     from handloop.sim.study_report import plots, summary, write_csv
 
     if args.n < 1:
         raise UsageError(f"--n must be at least 1, got {args.n}")
-    if args.jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
-    out = Path(args.out)
-    if not out.parent.exists():
-        raise CommandError(f"--out {out}: folder {out.parent} does not exist")
-    out.mkdir(exist_ok=True)
+    out = _out_dir(args.out)
     tasks = list(TASKS) if args.task == "all" else [args.task]
     t0 = time.perf_counter()
     rows, untaught = run_study(tasks, args.n, args.seed, args.styles, args.methods, args.jobs, progress=not args.no_progress)
@@ -59,4 +96,33 @@ def run(args: argparse.Namespace) -> int:
     written = plots(rows, out)
     print((out / "summary.md").read_text())
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}, " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _run_series(args: argparse.Namespace) -> int:
+    from handloop.sim.series import SERIES2_TASK, run_series, series1_placements, series2_placements
+    from handloop.sim.series_report import write
+
+    series = 1 if args.experiment == "series1" else 2
+    known = sorted(CONFIGURATIONS) if series == 1 else [p.number for p in grid()]
+    unknown = [c for c in args.configs if c not in known]
+    if unknown:
+        raise UsageError(f"--configs: {unknown[0]} is not a configuration of series {series} (have {known[0]}-{known[-1]})")
+    configs = sorted(set(args.configs))
+    out = _out_dir(args.out)
+    tasks = args.tasks if series == 1 else [SERIES2_TASK]
+    placements = series1_placements(tasks, configs) if series == 1 else series2_placements(configs)
+    t0 = time.perf_counter()
+    try:
+        rows = run_series(placements, args.methods, perception=args.perception, seed=args.seed, jobs=args.jobs,
+                          progress=not args.no_progress)
+    except RuntimeError as e:
+        raise CommandError(str(e)) from None
+    wall = time.perf_counter() - t0
+    header = (f"# Series {series}: {', '.join(tasks)}, taught in configuration 1 (seed {args.seed}), reproduced in "
+              f"configurations {', '.join(map(str, configs))}; perception {args.perception}\n\n"
+              f"{len(rows)} runs, {wall:.0f} s wall with {args.jobs} worker(s).\n")
+    written = write(rows, out, series, header)
+    print((out / "summary.md").read_text())
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -23,7 +23,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterable
 
 if TYPE_CHECKING:
     from handloop.sim.placements import Placement
@@ -56,6 +56,7 @@ class Row:
     plan_ms: float  # planning time summed over the run's steps
     wall_s: float
     reason: str  # the first reason in full
+    perception: str = "truth"  # where container poses came from: "truth" (physics) or "camera"
 
     @property
     def key(self) -> tuple:
@@ -71,6 +72,7 @@ class Job:
     seed: int
     placement: "Placement"
     method: str
+    perception: str = "truth"
 
 
 # --- teaching ---------------------------------------------------------------------------
@@ -126,7 +128,8 @@ def run_job(job: Job) -> Row:
 
     skill = _SKILLS[(job.task, job.style)]
     provider, ref = _provider(job.method, skill)
-    r = reproduce(job.task, scene_of(job.task, job.placement), provider, ref)
+    r = reproduce(job.task, scene_of(job.task, job.placement), provider, ref, config=job.placement.index,
+                  perception=job.perception)
     repairs = [x["repair"] for x in (r.feasibility or {}).get("rules", []) if x.get("repair")]
     return _row(job, True, r.success, "" if r.success else cause_of(r), "; ".join(repairs),
                 r.duration_s, r.plan_ms, r.wall_s, "" if r.success else (r.reasons[0] if r.reasons else ""))
@@ -136,7 +139,7 @@ def _row(job: Job, reach: bool, success: bool | None, cause: str, repair: str, d
          wall: float, reason: str) -> Row:
     p = job.placement
     return Row(job.task, job.style, job.seed, p.index, *p.source, *p.sink, job.method, reach, success, cause, repair,
-               duration, plan_ms, wall, reason)
+               duration, plan_ms, wall, reason, job.perception)
 
 
 def cause_of(report) -> str:
@@ -173,16 +176,11 @@ def _judged(reasons: list[str]) -> str:
 
 
 # --- the study ------------------------------------------------------------------------
-def jobs_of(tasks: Iterable[str], n: int, seed: int, styles: Iterable[str], methods: Iterable[str]) -> Iterator[Job]:
-    """Every run of a study, placement by placement."""
+def drawn(tasks: Iterable[str], n: int, seed: int) -> dict[str, list["Placement"]]:
+    """The ``n`` random placements of each task kind a study with ``seed`` runs."""
     from handloop.sim.placements import draw
 
-    for task in tasks:
-        for style in styles:
-            for i in range(n):
-                p = draw(task, seed, i)
-                for m in methods:
-                    yield Job(task, style, seed, p, m)
+    return {task: [draw(task, seed, i) for i in range(n)] for task in tasks}
 
 
 def _map(fn, items: list, jobs: int, initargs: tuple = (), initializer=None, tick: Callable[[], None] = lambda: None):
@@ -204,11 +202,23 @@ def _map(fn, items: list, jobs: int, initargs: tuple = (), initializer=None, tic
 def run_study(tasks: list[str], n: int, seed: int, styles: list[str], methods: list[str] = list(METHODS),
               jobs: int = 1, progress: bool = True) -> tuple[list[Row], dict[tuple[str, str], str]]:
     """All rows of the study (sorted), and the (task, style) pairs that could not be taught, with why."""
+    return run_placements(drawn(tasks, n, seed), seed, styles, methods, jobs, progress)
+
+
+def run_placements(placements: dict[str, list["Placement"]], seed: int, styles: list[str],
+                   methods: list[str] = list(METHODS), jobs: int = 1, progress: bool = True,
+                   perception: str = "truth") -> tuple[list[Row], dict[tuple[str, str], str]]:
+    """Teach each task kind of ``placements`` in configuration 1, reproduce it at each of its placements.
+
+    The study draws its placements at random; the paper's series (:mod:`sim.series`) give theirs.
+    Rows are sorted; the (task, style) pairs that could not be taught are returned with why.
+    """
     from handloop.executive.planning import CLEARANCE
     from handloop.executive.motion.planner import TrajectoryPlanner
     from handloop.sim.placements import reachable
     from handloop.skills.rules import Skill
 
+    tasks = list(placements)
     bar = Progress(len(tasks) * len(styles), "teach", enabled=progress)
     taught = dict(_map(_teach_job, [(t, s, seed) for t in tasks for s in styles], jobs, tick=bar.step))
     bar.close()
@@ -217,12 +227,12 @@ def run_study(tasks: list[str], n: int, seed: int, styles: list[str], methods: l
     planner = TrajectoryPlanner(clearance=CLEARANCE)
     rows: list[Row] = []
     todo: list[Job] = []
-    for job in jobs_of(tasks, n, seed, styles, ["segmented"]):
-        if (job.task, job.style) not in skills:
+    for task, style, p in ((t, s, p) for t in tasks for s in styles for p in placements[t]):
+        if (task, style) not in skills:
             continue
-        reach = reachable(job.task, job.placement, Skill.from_dict(skills[(job.task, job.style)]["segmented"]), planner)
+        reach = reachable(task, p, Skill.from_dict(skills[(task, style)]["segmented"]), planner)
         for m in methods:
-            j = Job(job.task, job.style, seed, job.placement, m)
+            j = Job(task, style, seed, p, m, perception)
             if reach.ok:
                 todo.append(j)
             else:

@@ -31,12 +31,13 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def write_csv(rows: list[Row], path: Path) -> None:
+def write_csv(rows: list, path: Path, fields: tuple[str, ...] = FIELDS, cell=lambda v: "" if v is None else v) -> None:
+    """One line per row (a dataclass with ``fields``), each value written as ``cell`` makes it (``None``: empty)."""
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         for r in rows:
-            w.writerow({k: ("" if v is None else v) for k, v in r.__dict__.items()})
+            w.writerow({k: cell(v) for k, v in r.__dict__.items()})
 
 
 def read_csv(path: Path) -> list[dict]:
