@@ -18,6 +18,7 @@ a report), and what sampling the 1 kHz arrays costs at execution.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import dataclass
@@ -43,15 +44,16 @@ PartsFor = Callable[[str, np.ndarray], list[Part]]
 """(step, TCP pose now) -> the rule's parts: a rollout, or a lookup of fixed parts."""
 
 
-def taught_skill(seed: int = 0) -> tuple[Scene, Skill]:
-    """The teaching scene and the skill learned from one demonstration by the sim's scripted teacher."""
+@functools.lru_cache(maxsize=None)  # one demonstration per task serves every group of `bench all`
+def taught_skill(task: str = TASK, seed: int = 0) -> tuple[Scene, Skill]:
+    """The teaching scene of ``task`` and the skill learned from one demonstration by the sim's scripted teacher."""
     from handloop.sim.teacher import demonstrate
     from handloop.skills.learn import learn
 
-    lesson = demonstrate(TASK, config=1, seed=seed)
+    lesson = demonstrate(task, config=1, seed=seed)
     skill = learn(lesson.demo).skill
     skill.id = 1
-    return scene_for(TASK, 1), skill
+    return scene_for(task, 1), skill
 
 
 def rollouts(skill: Skill, scene: Scene) -> PartsFor:

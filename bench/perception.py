@@ -25,13 +25,13 @@ SceneFrames = Callable[[str, int], tuple[Scene, Grab]]
 """(task, configuration) -> (the scene with its true poses, a camera grab); the sim's is
 :func:`handloop.sim.camera.configuration_camera`."""
 
-FRAME_TIME_TARGET_MS = 33.0  # keep up with a 30 Hz camera
+FRAME_TIME_TARGET_MS = 5.0  # issue #13: ArUco detection + pose on a 640x480 frame, rendering excluded
 POSITION_TARGET_M = 0.005
 YAW_TARGET_DEG = 1.0
 
 
 def figures(scene_frames: SceneFrames, tasks: list[str] | tuple[str, ...], configs: tuple[int, ...], repeat: int) -> list[dict]:
-    """The benchmark's figures: frame time, position and yaw error (median, max), containers located."""
+    """The benchmark's figures: ArUco frame time (a speed target, reported), position and yaw error (median, max), containers located."""
     limits = TrustLimits()
     detector = MarkerDetector()
     times, dpos, dyaw = [], [], []
@@ -65,10 +65,15 @@ def figures(scene_frames: SceneFrames, tasks: list[str] | tuple[str, ...], confi
         return {"name": name, "value": round(float(value), 4), "unit": unit, "spread": round(float(spread), 4), "target": target, "met": met}
 
     return [
-        figure("frame time, 640x480 (detection + pose), median", np.median(ms), "ms", np.std(ms), FRAME_TIME_TARGET_MS),
+        figure("aruco frame time, 640x480 (detection + pose), median", np.median(ms), "ms", np.std(ms), FRAME_TIME_TARGET_MS),
         figure("position error, median", np.median(mm), "mm", np.std(mm), POSITION_TARGET_M * 1000),
         figure("position error, max", np.max(mm), "mm", np.std(mm), POSITION_TARGET_M * 1000),
         figure("yaw error, median", np.median(deg), "deg", np.std(deg), YAW_TARGET_DEG),
         figure("yaw error, max", np.max(deg), "deg", np.std(deg), YAW_TARGET_DEG),
         figure("containers located", 100.0 * located / max(total, 1), "%", 0.0, 100.0, higher_is_better=True),
     ]
+
+
+def accuracy_missed(figures: list[dict]) -> bool:
+    """Whether a pose-accuracy or located target in ``figures`` was missed (frame time is a speed report)."""
+    return any(f["met"] is False for f in figures if "aruco" not in f["name"])
