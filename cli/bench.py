@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     bridge = which.add_parser("zenoh", help="the robot bridge: request round trip, state stream rate and latency, decode cost",
                               description="Executive and a served stand-in robot in two processes on loopback (docs/protocol.md).")
     bridge.add_argument("--repeat", type=int, default=2000, metavar="N", help="request round trips (default 2000)")
-    every = which.add_parser("all", help="every group; figure names prefixed with their group (about 3 minutes)",
+    every = which.add_parser("all", help="every group; figure names prefixed with their group (1-3 minutes)",
                              description="Runs motion, tick, sim and cycle (sharing one set of reproductions), perception "
                                          "and zenoh at their defaults; progress on stderr.")
     every.add_argument("--quick", action="store_true",
