@@ -89,8 +89,8 @@ def paper_cause(row: Row) -> str:
     kind = cause.rsplit(":", 1)[-1]
     if "rejected" in reason or "not_seen" in reason or "not seen" in reason:
         return "perception rejected"
-    if not row.reachable or kind == "unreachable":
-        return "unreachable"
+    if not row.reachable or kind in ("unreachable", "limits"):
+        return "unreachable"  # no IK solution, or only past a joint limit or across a branch change
     if kind == "collision" and not cause.startswith("judge:"):
         return "predicted collision"  # the planner refused a segment that would collide
     if cause == "judge:collision":

@@ -26,6 +26,7 @@ def test_series2_grid_is_nine_source_shifts_with_configuration_1_at_the_centre()
 @pytest.mark.parametrize(("cause", "reason", "reachable", "expected"), [
     ("refused:approach:unreachable", "rule approach not planned: unreachable", True, "unreachable"),
     ("", "source grasp pose unreachable", False, "unreachable"),
+    ("approach:limits", "approach: not planned: joint 3 would jump 0.37 rad between waypoints", True, "unreachable"),
     ("refused:move:collision", "rule move not planned: collision of hand with sink", True, "predicted collision"),
     ("judge:collision", "collision hand - source during approach at t=3.1 s (40 N)", True, "collision in sim"),
     ("judge:lid open", "lid of sink is open (70.0 deg)", True, "lid not closed"),
