@@ -113,8 +113,16 @@ class SkillLibrary:
 
     def __init__(self, path: str | os.PathLike[str] | None = None) -> None:
         self.path = Path(path) if path is not None else default_library_path()
+        if path is None:
+            # Only the default place is made on first use: a mistyped --library must not create
+            # folders, it must say that its folder is not there.
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as e:
+                raise LibraryError(f"{self.path}: cannot open: {e}") from None
+        elif not self.path.parent.is_dir():
+            raise LibraryError(f"{self.path}: cannot open: folder {self.path.parent} does not exist")
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._db = sqlite3.connect(self.path, timeout=10.0, isolation_level=None)
         except (OSError, sqlite3.Error) as e:
             raise LibraryError(f"{self.path}: cannot open: {e}") from None

@@ -183,3 +183,10 @@ def test_a_writer_killed_mid_write_leaves_the_library_as_it_was(tmp_path: Path, 
     again = learn(make_demo("crate_to_crate"))
     after.add(again.skill)
     assert len(after.summaries()) == 2
+
+
+def test_a_library_path_in_a_missing_folder_is_refused_and_no_folder_is_made(tmp_path):
+    missing = tmp_path / "no" / "such"
+    with pytest.raises(LibraryError, match="does not exist"):
+        SkillLibrary(missing / "skills.db")
+    assert not (tmp_path / "no").exists()
