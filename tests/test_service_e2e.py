@@ -99,7 +99,7 @@ def test_crate_to_crate_submitted_by_a_supervisor_succeeds_judged_by_the_sim(lib
     # The executive starts first: it serves, and says it has no robot, until the robot is there.
     with _serve(library, robot_port, port, str(tmp_path / "tasks.db")) as serve, watching(port) as watch:
         wait_for(lambda: watch.executive and watch.executive[-1].state == "robot_lost", 30, "the executive to miss its robot")
-        with _sim(robot_port), _task(port, "watch", "--duration", "250") as follow:
+        with _sim(robot_port), _task(port, "watch", "--tree", "--duration", "250") as follow:
             wait_for(lambda: watch.executive[-1].state == "idle", 120, "the executive to find its robot")
             with _task(port, "submit", "--task", TASK, "--id", "t1", "--wait", "--json") as submit:
                 out, err = submit.communicate(timeout=200)
@@ -131,8 +131,12 @@ def test_crate_to_crate_submitted_by_a_supervisor_succeeds_judged_by_the_sim(lib
     assert max(b - a for a, b in zip(running, running[1:])) <= 2.5  # at least every second (slack for a loaded machine)
     modes = [mode for mode, _ in itertools.groupby(e.state for e in watch.executive)]
     assert modes[:2] == ["robot_lost", "idle"] and "busy" in modes and modes[modes.index("busy") + 1] == "idle"
-    lines = [line.split(" ", 1)[1] for line in followed.splitlines()]  # (without the time)
+    stamped = [line for line in followed.splitlines() if line[:2].isdigit() and line[2:3] == ":"]
+    lines = [line.split(" ", 1)[1] for line in stamped]  # (without the time)
     assert "t1 queued, position 1" in lines and "t1 succeeded, 6/6 steps" in lines
+    # --tree: the live tree follows a running state, every rule of the task in it with its status.
+    tree = followed[followed.index("t1 running"):]
+    assert all(step in tree for step in ("Approach", "Pickup", "Move", "Placedown", "Leave", "SafeMove")), tree[:2000]
     assert "t1 running, placedown running, 3/6 steps" in lines and "executive busy t1" in lines
 
 
