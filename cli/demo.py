@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
 
         if not 1 <= args.objects <= MAX_OBJECTS:
             raise UsageError(f"--objects must be 1-{MAX_OBJECTS}, got {args.objects}")
-        if args.perception != "truth" or args.video or args.unsegmented:
-            raise UsageError(f"--task {args.task} runs with ground truth, no video, segmented skills only")
+        if args.video or args.unsegmented:
+            raise UsageError(f"--task {args.task} runs without video, with segmented skills only")
         return objects_demo.run(args, configs, SkillLibrary(args.library))
     tasks = TASKS if args.task == "all" else (args.task,)
     library = SkillLibrary(args.library)

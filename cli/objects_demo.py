@@ -30,6 +30,15 @@ def row(r) -> str:
             f"{3600.0 / per if r.moved else 0.0:7.0f}  {why}")
 
 
+def camera_line(camera: dict | None) -> str:
+    """The camera's object pose errors of a run (empty without the camera)."""
+    if not camera or not camera["position_mm"]:
+        return ""
+    (pm, px), (ym, yx) = camera["position_mm"], camera["yaw_deg"]
+    return (f"; camera: {camera['observations']} observations, {camera['estimates']} block poses, "
+            f"error median/max {pm:.2f}/{px:.2f} mm, {ym:.2f}/{yx:.2f} deg")
+
+
 def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     from handloop.sim.configurations import BLOCK, LOOP_TASKS, SOURCE, objects_scene, scene_for
     from handloop.sim.object_session import empty_source
@@ -51,14 +60,15 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     for i, k in enumerate(configs, 1):
         log = str(Path(args.log).with_suffix("")) + f"_{args.task}_config{k}.jsonl" if args.log else None
         r = empty_source(objects_scene(k, args.objects, args.seed, args.task), reproduction.provider(library, False),
-                         skill, taught, config=k, log_path=log)
+                         skill, taught, config=k, log_path=log, perception=args.perception)
         reports.append(r)
         say(f"run {i}/{len(configs)}: {args.task} configuration {k}: {r.moved}/{len(r.objects)} blocks in the sink"
-            f" ({r.wall_s:.1f} s wall, {r.duration_s:.1f} s sim)")
+            f" ({r.wall_s:.1f} s wall, {r.duration_s:.1f} s sim){camera_line(r.camera)}")
     if args.json:
         print(json.dumps([r.as_dict() for r in reports], indent=1))
     else:
-        print(f"\n{args.task}: {args.objects} blocks (seed {args.seed}), one {transfer} transfer taught in configuration 1")
+        print(f"\n{args.task}: {args.objects} blocks (seed {args.seed}), one {transfer} transfer taught in configuration 1"
+              f"{', blocks and containers located by the camera' if args.perception == 'camera' else ''}")
         print(HEADER)
         for r in reports:
             print(row(r))

@@ -5,11 +5,17 @@ ground truth; this node is the only way they enter. It asks the perception servi
 :mod:`executive.perception`) to locate the containers, writes every located pose into the world
 state, and marks the rest as not located, so a step that reaches into them fails its start
 state (``located(crate_a)``) instead of driving into a wall at a stale pose.
+
+Where the run also has an object perception service (``services["object_perception"]``,
+:class:`executive.perception.objects.ObjectLocator`), the node then locates every object in the
+located containers and writes their poses into the world state; an object it cannot locate
+(not seen, or rejected with the reason) fails the node, as a container does. The object loop
+observes at the start of every cycle, so each transfer starts from a fresh picture.
 """
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Mapping, Protocol
 
 import numpy as np
 import py_trees
@@ -32,6 +38,19 @@ class Locator(Protocol):
     def locate(self) -> list[ContainerEstimate]: ...
 
 
+class ObjectEstimate(Protocol):
+    id: str
+    status: str  # "located" | "not_seen" | "rejected"
+    reason: str
+
+    @property
+    def T_world(self) -> np.ndarray | None: ...
+
+
+class ObjectLocator(Protocol):
+    def locate(self, containers: Mapping[str, np.ndarray]) -> list[ObjectEstimate]: ...
+
+
 class Observe(py_trees.behaviour.Behaviour):
     """Locates the named containers; SUCCESS when all are located, FAILURE naming those that are not."""
 
@@ -39,6 +58,7 @@ class Observe(py_trees.behaviour.Behaviour):
         super().__init__(name=args.name or "Observe")
         self.ports = args.ports
         self.ctx: Context = args.context
+        self.objects_located: int | None = None  # by the last tick, when the run locates objects
 
     def _wanted(self) -> list[str]:
         names: list[Any] = [p.get() for k, p in self.ports.items() if k in ("source", "sink")]
@@ -64,6 +84,8 @@ class Observe(py_trees.behaviour.Behaviour):
                 continue
             world.containers[cid].T_world = g.planar(*e.pose)
             world.set_located(cid, True)
+        if not problems:
+            problems = self._objects()
         world.update_derived()
         if problems:
             self.feedback_message = "observe: " + "; ".join(problems)
@@ -74,8 +96,30 @@ class Observe(py_trees.behaviour.Behaviour):
             return Status.FAILURE
         self.feedback_message = "observe: " + ", ".join(
             f"{cid} at ({world.containers[cid].T_world[0, 3]:.3f}, {world.containers[cid].T_world[1, 3]:.3f}, "
-            f"{np.degrees(g.planar_of(world.containers[cid].T_world)[2]):.1f} deg)" for cid in self._wanted())
+            f"{np.degrees(g.planar_of(world.containers[cid].T_world)[2]):.1f} deg)" for cid in self._wanted()) + (
+            f"; {self.objects_located} objects located" if self.objects_located is not None else "")
         return Status.SUCCESS
+
+    def _objects(self) -> list[str]:
+        """Locate the objects in the located containers and write their poses; why some could not be."""
+        locator: ObjectLocator | None = self.ctx.services.get("object_perception")
+        if locator is None:
+            return []
+        world = self.ctx.world
+        located = {cid: c.T_world for cid, c in world.containers.items() if c.located}
+        problems = []
+        for e in locator.locate(located):
+            if e.id == world.robot.holding or e.id not in world.blocks:
+                continue  # a held object is where the grip is (the fingers hide its marker)
+            T = e.T_world
+            if e.status != "located" or T is None:
+                problems.append(f"{e.id} {e.status.replace('_', ' ')}" + (f" ({e.reason})" if e.reason else ""))
+            elif not np.all(np.isfinite(T)):
+                problems.append(f"{e.id} rejected (pose is not finite)")
+            else:
+                world.blocks[e.id].T_world = T
+        self.objects_located = None if problems else len(world.blocks) - (world.robot.holding is not None)
+        return problems
 
 
 def observe_models() -> list[NodeModel]:

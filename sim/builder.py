@@ -12,7 +12,9 @@ MuJoCo bodies with names that contacts and observations can be reported by:
 - A block ``b``: a free body ``b`` (free joint ``b/free``) with one box geom ``b``, standing at
   ``BlockSpec.T_container`` in its container. Only contact friction can move it: the model has no
   weld constraints and nothing is attached kinematically.
-- ArUco markers: visual-only thin box geoms ``c/marker_<id>`` textured with the marker image.
+- ArUco markers: visual-only thin box geoms ``c/marker_<id>`` textured with the marker image;
+  each block carries one over its top face, ``b/marker_<id>``
+  (:func:`executive.perception.objects.object_markers`).
 - Camera ``scene_camera`` from ``CameraSpec`` (MuJoCo looks along -z with y up; the spec is in
   the OpenCV convention, z forward and y down).
 """
@@ -25,6 +27,7 @@ import numpy as np
 
 from handloop.executive import geometry as g
 from handloop.executive.perception import layout
+from handloop.executive.perception.objects import object_markers
 from handloop.executive.scene import BlockSpec, BoxPart, CameraSpec, ContainerSpec, MarkerSpec, Scene, SceneError
 from handloop.sim import panda
 
@@ -100,22 +103,23 @@ def marker_half_extent(marker: MarkerSpec) -> float:
     return 0.5 * layout.printed_size(marker.size)
 
 
-def _add_marker(spec: mujoco.MjSpec, body: mujoco.MjsBody, container: ContainerSpec, marker: MarkerSpec) -> None:
-    name = f"aruco_{marker.id}"
-    if spec.texture(name) is None:
+def _add_marker(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, marker: MarkerSpec) -> None:
+    """A marker print: a visual-only thin box geom ``name`` on ``body`` at ``marker.T``, textured with its image."""
+    texture = f"aruco_{marker.id}"
+    if spec.texture(texture) is None:
         # On a box's +z face MuJoCo maps the image's columns to +x and its top row to +y, which
         # is MarkerSpec's convention (checked by rendering and detecting, tests/test_sim_scene.py).
         img = np.ascontiguousarray(marker_image(marker.id))
         rgb = np.repeat(img[:, :, None], 3, axis=2)
-        tex = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1], height=img.shape[0], nchannel=3)
+        tex = spec.add_texture(name=texture, type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1], height=img.shape[0], nchannel=3)
         tex.data = rgb.tobytes()
-        mat = spec.add_material(name=name, rgba=[1, 1, 1, 1], specular=0.0, shininess=0.0)
-        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = name
+        mat = spec.add_material(name=texture, rgba=[1, 1, 1, 1], specular=0.0, shininess=0.0)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
     h = marker_half_extent(marker)
     pos, quat = _pos_quat(marker.T)
     geom = body.add_geom(
-        name=marker_geom(container.id, marker.id), type=mujoco.mjtGeom.mjGEOM_BOX,
-        size=[h, h, MARKER_HALF_THICKNESS], pos=pos, quat=quat, material=name, group=1,
+        name=name, type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[h, h, MARKER_HALF_THICKNESS], pos=pos, quat=quat, material=texture, group=1,
     )
     geom.contype = 0
     geom.conaffinity = 0
@@ -129,7 +133,7 @@ def add_container(spec: mujoco.MjSpec, container: ContainerSpec) -> None:
     for part in container.parts():
         _env_geom(body, part)
     for marker in container.markers:
-        _add_marker(spec, body, container, marker)
+        _add_marker(spec, body, marker_geom(container.id, marker.id), marker)
     if not container.has_lid:
         return
     pos, quat = _pos_quat(container.T_hinge)
@@ -145,8 +149,9 @@ def add_container(spec: mujoco.MjSpec, container: ContainerSpec) -> None:
     spec.add_exclude(bodyname1=container.id, bodyname2=lid_body(container.id))
 
 
-def add_block(spec: mujoco.MjSpec, block: BlockSpec, container: ContainerSpec) -> None:
-    """A free block resting in its container (the only thing that can move it is contact)."""
+def add_block(spec: mujoco.MjSpec, block: BlockSpec, container: ContainerSpec, marker: MarkerSpec | None = None) -> None:
+    """A free block resting in its container (the only thing that can move it is contact), with
+    ``marker`` printed on its top (visual only: the print has no mass and touches nothing)."""
     pos, quat = _pos_quat(container.T_world @ block.T_container(container))
     body = spec.worldbody.add_body(name=block.id, pos=pos, quat=quat)
     body.add_freejoint(name=block_joint(block.id))
@@ -156,6 +161,8 @@ def add_block(spec: mujoco.MjSpec, block: BlockSpec, container: ContainerSpec) -
     )
     geom.contype = panda.ENV_BIT
     geom.conaffinity = panda.ENV_BIT | panda.ROBOT_BIT
+    if marker is not None:
+        _add_marker(spec, body, f"{block.id}/marker_{marker.id}", marker)
 
 
 def add_camera(spec: mujoco.MjSpec, camera: CameraSpec) -> None:
@@ -196,8 +203,9 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     _env_geom(spec.worldbody, scene.table.part())
     for container in scene.containers:
         add_container(spec, container)
+    markers = object_markers(scene)
     for block in scene.blocks:
-        add_block(spec, block, scene.container(block.inside))
+        add_block(spec, block, scene.container(block.inside), markers[block.id])
     add_camera(spec, scene.camera)
     add_lights(spec)
     return spec

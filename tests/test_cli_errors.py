@@ -23,7 +23,7 @@ BAD = [
     ("demo --config 9", 2, "handloop demo: --config must be 1-8 or 'all', got '9'"),
     ("demo --task nope", 2, "handloop demo: argument --task: invalid choice: 'nope'"),
     ("demo --task empty_crate --objects 10", 2, "handloop demo: --objects must be 1-9, got 10"),
-    ("demo --task empty_crate --perception camera", 2, "handloop demo: --task empty_crate runs with ground truth, no video, segmented skills only"),
+    ("demo --task empty_crate --unsegmented", 2, "handloop demo: --task empty_crate runs without video, with segmented skills only"),
     ("demo --log {d}/none/x.jsonl --library {d}/s.db", 1, "handloop demo: --log {d}/none/x.jsonl: folder {d}/none does not exist"),
     ("demo --video {d}/junk.db/x.mp4 --library {d}/s.db", 1, "folder {d}/junk.db is not a folder"),
     ("teach --task crate_to_crate --out {d}/adir", 1, "handloop teach: --out {d}/adir is a directory"),

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 from py_trees.common import Status
 
+from handloop.executive import causes
 from handloop.executive.observe import Observe
 from handloop.executive.planning import planning_scene
 from handloop.executive.steps import STEP_CLASSES
@@ -90,3 +91,54 @@ def test_an_unseen_block_in_the_gripper_is_placed_at_the_grip():
     assert w.robot.holding == "block_1"
     assert np.allclose(w.blocks["block_1"].T_world, T_tcp)
     assert not w.blocks["block_1"].observed
+
+
+@dataclass
+class ObjectEstimate:
+    id: str
+    status: str
+    T_world: np.ndarray | None
+    reason: str = ""
+
+
+class ObjectLocator:
+    def __init__(self, estimates):
+        self.estimates = estimates
+        self.asked = []
+
+    def locate(self, containers):
+        self.asked.append(sorted(containers))
+        return self.estimates
+
+
+def _containers_located():
+    return Locator([Estimate("crate_a", "located", (0.5, -0.25, 0.0)), Estimate("crate_b", "located", (0.5, 0.25, 0.0))])
+
+
+def test_located_objects_enter_the_world_state():
+    cell = Cell()
+    cell.ctx.services["perception"] = _containers_located()
+    T = np.eye(4)
+    T[:3, 3] = [0.52, -0.23, 0.028]
+    objects = ObjectLocator([ObjectEstimate("block_1", "located", T)])
+    cell.ctx.services["object_perception"] = objects
+    node = Observe(cell.args("observe", source="crate_a", sink="crate_b"))
+    node.tick_once()
+    assert node.status == Status.SUCCESS and "1 objects located" in node.feedback_message
+    assert objects.asked == [["crate_a", "crate_b"]]
+    assert np.allclose(cell.world.blocks["block_1"].T_world, T)
+    assert "block_1" in cell.world.containers["crate_a"].contents
+
+
+def test_an_object_not_located_fails_the_observation_with_its_reason():
+    cell = Cell()
+    cell.ctx.services["perception"] = _containers_located()
+    before = cell.world.blocks["block_1"].T_world.copy()
+    cell.ctx.services["object_perception"] = ObjectLocator(
+        [ObjectEstimate("block_1", "rejected", None, "its marker looks 4.4 % larger than printed at crate_a's floor")])
+    node = Observe(cell.args("observe", source="crate_a", sink="crate_b"))
+    node.tick_once()
+    assert node.status == Status.FAILURE
+    assert "block_1 rejected (its marker looks 4.4 % larger" in node.feedback_message
+    assert np.allclose(cell.world.blocks["block_1"].T_world, before)
+    assert cell.ctx.records[-1].cause == causes.PERCEPTION_REJECTED

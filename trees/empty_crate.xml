@@ -8,7 +8,9 @@
   chooses the next object o_j (not blocked, reachable, nearest the source's entry) and writes it
   to {object}; FreePlace gives it a free place in the sink. A transfer that fails is retried
   once; a second failure gives the object up (SkipObject, with the reason) and the loop goes on.
-  Every cycle ends with SafeMove, the paper's safe transition back to the source. The loop ends
+  Every cycle begins with Observe (with the camera: the containers and every object located
+  afresh, so each transfer starts from a new picture; with ground truth it does nothing) and ends
+  with SafeMove, the paper's safe transition back to the source. The loop ends
   when NextObject finds no next object (empty(source), or nothing left can be picked) or
   FreePlace finds the sink full; LoopDone then succeeds with the reason, and fails only when a
   cycle broke off otherwise (e.g. SafeMove could not start).
@@ -20,20 +22,18 @@
 <root BTCPP_format="4" main_tree_to_execute="EmptyCrate">
 
   <BehaviorTree ID="EmptyCrate">
-    <Sequence name="empty_crate">
-      <Observe/>
-      <Fallback name="until_done">
-        <Repeat num_cycles="-1">
-          <SubTree ID="Cycle" _autoremap="true"/>
-        </Repeat>
-        <LoopDone/>
-      </Fallback>
-    </Sequence>
+    <Fallback name="until_done">
+      <Repeat num_cycles="-1">
+        <SubTree ID="Cycle" _autoremap="true"/>
+      </Repeat>
+      <LoopDone/>
+    </Fallback>
   </BehaviorTree>
 
-  <!-- One object: choose it and its place, transfer it (retried once) or give it up, safemove. -->
+  <!-- One object: look, choose it and its place, transfer it (retried once) or give it up, safemove. -->
   <BehaviorTree ID="Cycle">
     <Sequence name="cycle">
+      <Observe/>
       <NextObject/>
       <FreePlace/>
       <Fallback name="transfer_or_skip">
