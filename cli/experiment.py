@@ -20,14 +20,16 @@ import argparse
 import time
 from pathlib import Path
 
+from handloop.cli import options
 from handloop.cli.errors import CommandError, UsageError
 from handloop.sim.configurations import CONFIGURATIONS, TASKS
 from handloop.sim.realistic_camera import CAMERAS
 from handloop.sim.series import SERIES1_METHODS, SERIES2_METHODS, grid
 from handloop.sim.styles import STYLES
-from handloop.sim.study import METHODS
+from handloop.sim.study import DRAWS_PER_REACHABLE, METHODS
 
 STYLE_NAMES = (*STYLES, "random")
+DEFAULT_N = 20
 
 NAME = "experiment"
 HELP = "run a study (random placements) or the paper's experiment series 1 and 2"
@@ -37,7 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="experiment", required=True, metavar="{study,series1,series2}")
     s = sub.add_parser("study", help="random placements of source and sink, every method, judged by physics")
     s.add_argument("--task", default="all", choices=(*TASKS, "all"), help="task kind, or 'all' three (default)")
-    s.add_argument("--n", type=int, default=20, help="random placements per task kind (default 20)")
+    count = s.add_mutually_exclusive_group()
+    count.add_argument("--n", type=int, default=None, help=f"random placements drawn per task kind (default {DEFAULT_N})")
+    count.add_argument("--reachable", type=int, default=None, metavar="R",
+                       help="draw placements until R per task kind are classed reachable (at most "
+                            f"{DRAWS_PER_REACHABLE} x R draws; the summary says when that bound stops it)")
     s.add_argument("--seed", type=int, default=0, help="seed of the placements and the teachers (default 0)")
     s.add_argument("--styles", nargs="+", default=["scripted"], metavar="STYLE",
                    help=f"teacher styles to demonstrate with ({', '.join(STYLE_NAMES)}; default: scripted)")
@@ -51,6 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "instance started for the run; needs handloop[ray]); results do not depend on it")
     s.add_argument("--out", default="study", metavar="DIR", help="folder for runs.csv, summary.md and the plots (default ./study)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    options.speed(s)
 
     s1 = sub.add_parser("series1", help="the paper's series 1: every task kind taught in configuration 1, reproduced in 1-8")
     s1.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="task kinds (default: all three)")
@@ -97,8 +104,11 @@ def run(args: argparse.Namespace) -> int:
     from handloop.sim.study import run_study
     from handloop.sim.study_report import plots, summary, write_csv
 
-    if args.n < 1:
-        raise UsageError(f"--n must be at least 1, got {args.n}")
+    if args.reachable is not None and args.reachable < 1:
+        raise UsageError(f"--reachable must be at least 1, got {args.reachable}")
+    n = None if args.reachable is not None else DEFAULT_N if args.n is None else args.n
+    if n is not None and n < 1:
+        raise UsageError(f"--n must be at least 1, got {n}")
     unknown = [s for s in args.styles if s not in STYLE_NAMES]
     if unknown:
         raise UsageError(f"--styles: no teacher style {unknown[0]!r} (styles: {', '.join(STYLE_NAMES)})")
@@ -113,16 +123,19 @@ def run(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     tasks = list(TASKS) if args.task == "all" else [args.task]
     t0 = time.perf_counter()
-    rows, untaught = run_study(tasks, args.n, args.seed, styles, args.methods, args.jobs, progress=not args.no_progress,
-                               spread=args.spread_styles, ray=args.ray)
+    rows, untaught = run_study(tasks, n, args.seed, styles, args.methods, args.jobs, progress=not args.no_progress,
+                               spread=args.spread_styles, ray=args.ray, reachable=args.reachable, speed=args.speed)
     wall = time.perf_counter() - t0
     write_csv(rows, out / "runs.csv")
     where = f"on Ray ({args.ray})" if args.ray is not None else f"with {args.jobs} worker(s)"
     spread = " spread over the placements (placement i from style i mod " + str(len(styles)) + ")" if args.spread_styles else ""
-    header = (f"# Study: {', '.join(tasks)}, n = {args.n} placements per task, seed {args.seed}, styles "
-              f"{', '.join(styles)}{spread}, methods {', '.join(args.methods)}\n\n{len(rows)} rows, {wall:.0f} s wall "
-              f"{where}.\n")
-    (out / "summary.md").write_text(summary(rows, untaught, header))
+    from handloop.executive.motion.pace import describe_speed
+
+    count = f"n = {n} placements" if n is not None else f"placements drawn until {args.reachable} are reachable"
+    header = (f"# Study: {', '.join(tasks)}, {count} per task, seed {args.seed}, styles "
+              f"{', '.join(styles)}{spread}, methods {', '.join(args.methods)}, speed {describe_speed(args.speed)}\n\n"
+              f"{len(rows)} rows, {wall:.0f} s wall {where}.\n")
+    (out / "summary.md").write_text(summary(rows, untaught, header, wanted=args.reachable))
     written = plots(rows, out)
     print((out / "summary.md").read_text())
     print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}, " + ", ".join(str(p) for p in written))

@@ -14,6 +14,12 @@ placements x methods runs); with ``spread`` placement ``i`` is reproduced from s
 only (placements x methods runs), so that 200 placements cover five styles at the cost of one.
 Either way each style teaches each task kind once.
 
+How many placements: ``n`` drawn per task kind (:func:`run_study`), or, with ``reachable`` R, drawn
+one after another (placement 0, 1, 2, ... of the seed) until R of them are classed reachable, at
+most :data:`DRAWS_PER_REACHABLE` x R; a placement counts as reachable when the class accepts it for
+every style that reproduces it (with ``spread`` its one style). A task that hits the bound has
+fewer than R, and the summary says so.
+
 A run is a pure function of its inputs (the sim runs in lock-step and the planner draws nothing at
 random), and every placement has its own seed, so a study gives the same rows for a seed whatever
 ``jobs`` is, and on a Ray cluster (``ray``, :mod:`sim.parallel`): workers only change the order in
@@ -33,11 +39,12 @@ from typing import TYPE_CHECKING, Iterable
 from handloop.sim.parallel import map_unordered
 
 if TYPE_CHECKING:
-    from handloop.sim.placements import Placement
+    from handloop.sim.placements import Placement, Reach
 
 
 METHODS: tuple[str, ...] = ("segmented", "frameless", "unsegmented")
 DEFAULT_STYLES: tuple[str, ...] = ("scripted",)
+DRAWS_PER_REACHABLE = 20  # with ``reachable`` R, at most this many times R placements are drawn per task kind
 
 
 @dataclass
@@ -81,6 +88,7 @@ class Job:
     placement: "Placement"
     method: str
     perception: str = "truth"
+    speed: float = 1.0  # pace of the reproduction (executive.motion.pace: 1 as taught, inf as fast as the limits allow)
 
 
 # --- teaching ---------------------------------------------------------------------------
@@ -131,13 +139,14 @@ def _provider(method: str, skill: dict):
 
 def run_job(job: Job) -> Row:
     """Reproduce one job in a fresh sim and judge it."""
+    from handloop.executive.planning import WorldStepPlanner
     from handloop.sim.placements import scene_of
     from handloop.sim.session import reproduce
 
     skill = _SKILLS[(job.task, job.style)]
     provider, ref = _provider(job.method, skill)
     r = reproduce(job.task, scene_of(job.task, job.placement), provider, ref, config=job.placement.index,
-                  perception=job.perception)
+                  perception=job.perception, planner=WorldStepPlanner(speed=job.speed))
     repairs = [x["repair"] for x in (r.feasibility or {}).get("rules", []) if x.get("repair")]
     return _row(job, True, r.success, "" if r.success else cause_of(r), "; ".join(repairs),
                 r.duration_s, r.plan_ms, r.wall_s, "" if r.success else (r.reasons[0] if r.reasons else ""), r.cause)
@@ -199,16 +208,30 @@ def assign(placements: dict[str, list["Placement"]], styles: list[str], spread: 
             for s in ([styles[i % len(styles)]] if spread else styles)]
 
 
-def run_study(tasks: list[str], n: int, seed: int, styles: list[str], methods: list[str] = list(METHODS),
-              jobs: int = 1, progress: bool = True, *, spread: bool = False, ray: str | None = None
-              ) -> tuple[list[Row], dict[tuple[str, str], str]]:
-    """All rows of the study (sorted), and the (task, style) pairs that could not be taught, with why."""
-    return run_placements(drawn(tasks, n, seed), seed, styles, methods, jobs, progress, spread=spread, ray=ray)
+def run_study(tasks: list[str], n: int | None, seed: int, styles: list[str], methods: list[str] = list(METHODS),
+              jobs: int = 1, progress: bool = True, *, spread: bool = False, ray: str | None = None,
+              reachable: int | None = None, speed: float = 1.0) -> tuple[list[Row], dict[tuple[str, str], str]]:
+    """All rows of the study (sorted), and the (task, style) pairs that could not be taught, with why.
+
+    ``n`` placements drawn per task kind, or with ``reachable`` R (``n`` then None) drawn until R
+    are classed reachable (see the module). ``speed``: the reproduction's pace (``--speed``).
+    """
+    if reachable is None:
+        return run_placements(drawn(tasks, int(n), seed), seed, styles, methods, jobs, progress, spread=spread, ray=ray,
+                              speed=speed)
+    if n is not None:
+        raise ValueError("give either n (placements drawn) or reachable (placements classed reachable), not both")
+    skills, untaught = teach_all([(t, s) for t in tasks for s in styles], seed, jobs, progress, ray)
+    classed: list[tuple[Job, "Reach"]] = []
+    for task in tasks:
+        classed += draw_reachable(task, reachable, seed, styles, skills, methods, spread=spread, progress=progress,
+                                  speed=speed)
+    return run_classed(classed, skills, jobs, progress, ray), untaught
 
 
 def run_placements(placements: dict[str, list["Placement"]], seed: int, styles: list[str],
                    methods: list[str] = list(METHODS), jobs: int = 1, progress: bool = True,
-                   perception: str = "truth", *, spread: bool = False, ray: str | None = None
+                   perception: str = "truth", *, spread: bool = False, ray: str | None = None, speed: float = 1.0
                    ) -> tuple[list[Row], dict[tuple[str, str], str]]:
     """Teach each task kind of ``placements`` in configuration 1, reproduce it at each of its placements.
 
@@ -216,35 +239,75 @@ def run_placements(placements: dict[str, list["Placement"]], seed: int, styles: 
     ``spread`` and ``ray``: see the module. Rows are sorted; the (task, style) pairs that could
     not be taught are returned with why (their placements have no rows).
     """
-    from handloop.executive.planning import CLEARANCE
-    from handloop.executive.motion.planner import TrajectoryPlanner
-    from handloop.sim.placements import reachable
-    from handloop.skills.rules import Skill
-
     triples = assign(placements, styles, spread)
     lessons = sorted({(t, s) for t, s, _ in triples}, key=lambda k: (list(placements).index(k[0]), styles.index(k[1])))
+    skills, untaught = teach_all(lessons, seed, jobs, progress, ray)
+    check = _reach_check()
+    classed = [(Job(t, s, seed, p, m, perception, speed), reach)
+               for t, s, p in triples if (t, s) in skills
+               for reach in [check(t, p, skills[(t, s)])] for m in methods]
+    return run_classed(classed, skills, jobs, progress, ray), untaught
+
+
+def teach_all(lessons: list[tuple[str, str]], seed: int, jobs: int, progress: bool, ray: str | None
+              ) -> tuple[dict[tuple[str, str], dict], dict[tuple[str, str], str]]:
+    """Each (task, style) demonstrated and learned: the skills, and the pairs that could not be taught with why."""
     bar = Progress(len(lessons), "teach", enabled=progress)
     taught = dict(map_unordered(_teach_job, [(t, s, seed) for t, s in lessons], jobs, tick=bar.step, ray=ray))
     bar.close()
-    skills = {k: v for k, v in taught.items() if isinstance(v, dict)}
-    untaught = {k: v for k, v in taught.items() if isinstance(v, str)}
+    return ({k: v for k, v in taught.items() if isinstance(v, dict)}, {k: v for k, v in taught.items() if isinstance(v, str)})
+
+
+def _reach_check():
+    """The method-independent reachability class (:func:`sim.placements.reachable`) of a placement for a skill (as a dict)."""
+    from handloop.executive.motion.planner import TrajectoryPlanner
+    from handloop.executive.planning import CLEARANCE
+    from handloop.sim.placements import reachable
+    from handloop.skills.rules import Skill
+
     planner = TrajectoryPlanner(clearance=CLEARANCE)
-    rows: list[Row] = []
-    todo: list[Job] = []
-    for task, style, p in triples:
-        if (task, style) not in skills:
+    return lambda task, p, skill: reachable(task, p, Skill.from_dict(skill["segmented"]), planner)
+
+
+def draw_reachable(task: str, want: int, seed: int, styles: list[str], skills: dict[tuple[str, str], dict],
+                   methods: list[str], *, spread: bool = False, progress: bool = True, speed: float = 1.0
+                   ) -> list[tuple[Job, "Reach"]]:
+    """Placements 0, 1, 2, ... of ``task`` with their class, until ``want`` are reachable for every style that
+    reproduces them, or :data:`DRAWS_PER_REACHABLE` x ``want`` are drawn. Placements whose styles were all
+    not taught are skipped (they have no rows)."""
+    from handloop.sim.placements import draw
+
+    check = _reach_check()
+    bar = Progress(want, f"reach {task}", enabled=progress)
+    out: list[tuple[Job, "Reach"]] = []
+    found = 0
+    for i in range(DRAWS_PER_REACHABLE * want):
+        p = draw(task, seed, i)
+        mine = [s for s in ([styles[i % len(styles)]] if spread else styles) if (task, s) in skills]
+        if not mine:
             continue
-        reach = reachable(task, p, Skill.from_dict(skills[(task, style)]["segmented"]), planner)
-        for m in methods:
-            j = Job(task, style, seed, p, m, perception)
-            if reach.ok:
-                todo.append(j)
-            else:
-                rows.append(_row(j, False, None, "unreachable", "", 0.0, 0.0, 0.0, reach.why, "unreachable"))
+        verdicts = {s: check(task, p, skills[(task, s)]) for s in mine}
+        out += [(Job(task, s, seed, p, m, speed=speed), verdicts[s]) for s in mine for m in methods]
+        if all(v.ok for v in verdicts.values()):
+            found += 1
+            bar.step()
+            if found == want:
+                break
+    bar.close()
+    return out
+
+
+def run_classed(classed: list[tuple[Job, "Reach"]], skills: dict[tuple[str, str], dict], jobs: int, progress: bool,
+                ray: str | None) -> list[Row]:
+    """Every job classed reachable reproduced (in ``jobs`` workers or on Ray), every other one a row saying
+    why not; sorted."""
+    rows = [_row(j, False, None, "unreachable", "", 0.0, 0.0, 0.0, reach.why, "unreachable") for j, reach in classed
+            if not reach.ok]
+    todo = [j for j, reach in classed if reach.ok]
     bar = Progress(len(todo), "runs", enabled=progress)
     rows += list(map_unordered(run_job, todo, jobs, initializer=_init_worker, initargs=(skills,), tick=bar.step, ray=ray))
     bar.close()
-    return sorted(rows, key=lambda r: r.key), untaught
+    return sorted(rows, key=lambda r: r.key)
 
 
 class Progress:

@@ -45,9 +45,31 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def summary(rows: list[Row], untaught: dict[tuple[str, str], str], header: str = "") -> str:
-    """Markdown: placements classed unreachable, success per task, style and method with 95 % intervals, causes."""
+def placement_counts(rows: list[Row], wanted: int | None = None) -> list[str]:
+    """Per task kind: placements drawn (with rows), classed unreachable and reachable (a placement is
+    reachable when every style that reproduces it is), and whether ``wanted`` reachable ones were found."""
+    from handloop.sim.study import DRAWS_PER_REACHABLE
+
+    out = []
+    for task in sorted({r.task for r in rows}):
+        verdicts: dict[int, bool] = {}
+        for r in rows:
+            if r.task == task:
+                verdicts[r.placement] = verdicts.get(r.placement, True) and r.reachable
+        k = sum(verdicts.values())
+        line = f"- {task}: {len(verdicts)} placements drawn, {len(verdicts) - k} classed unreachable, {k} reachable"
+        if wanted is not None:
+            line += (f" (--reachable {wanted})" if k >= wanted else
+                     f": fewer than the {wanted} asked for, drawing stopped at its bound of {DRAWS_PER_REACHABLE * wanted} draws")
+        out.append(line)
+    return out
+
+
+def summary(rows: list[Row], untaught: dict[tuple[str, str], str], header: str = "", wanted: int | None = None) -> str:
+    """Markdown: placements drawn and classed unreachable, success per task, style and method with 95 %
+    intervals, causes. ``wanted``: the study's ``--reachable`` (placements drawn until that many are reachable)."""
     out = [header] if header else []
+    out += ["Placements:", ""] + placement_counts(rows, wanted) + [""]
     placements: dict[tuple[str, str], set] = defaultdict(set)
     unreachable: dict[tuple[str, str], set] = defaultdict(set)
     for r in rows:

@@ -185,3 +185,88 @@ def test_a_box_with_its_lid_opened_as_taught_is_reachable_at_the_teaching_pose(t
     far = Placement(12, (0.3141, 0.2769, 9.97), (0.308, 0.6287, 3.55))
     reach = reachable("box_to_box", far, skill, planner)
     assert not reach.ok and reach.why.startswith("sink lid arc has no continuous IK branch"), reach.why
+
+
+def _fake_reach(monkeypatch, ok):
+    """The study's reachability class replaced by ``ok(placement index)``: drawing without teaching or IK."""
+    from handloop.sim import study
+    from handloop.sim.placements import Reach
+
+    monkeypatch.setattr(study, "_reach_check", lambda: lambda task, p, skill: Reach(ok(p.index), "" if ok(p.index) else "x"))
+
+
+def test_drawing_until_r_reachable_takes_the_placements_in_order_and_counts_them(monkeypatch):
+    from handloop.sim.study import draw_reachable
+    from handloop.sim.study_report import summary
+
+    _fake_reach(monkeypatch, lambda i: i % 3 == 0)
+    skills = {("crate_to_crate", "careful"): {}, ("crate_to_crate", "no_marks"): {}}
+    got = draw_reachable("crate_to_crate", 4, 5, ["careful", "no_marks"], skills, ["segmented"], spread=True, progress=False)
+    assert [(j.placement.index, j.style, r.ok) for j, r in got] == [
+        (i, ("careful", "no_marks")[i % 2], i % 3 == 0) for i in range(10)]  # 0, 3, 6, 9 reachable: stop at 9
+    assert [j.placement for j, _ in got] == [draw("crate_to_crate", 5, i) for i in range(10)]
+    from handloop.sim.study import _row
+
+    rows = [_row(j, r.ok, None if not r.ok else True, "" if r.ok else "unreachable", "", 1.0, 1.0, 1.0, r.why) for j, r in got]
+    assert "- crate_to_crate: 10 placements drawn, 6 classed unreachable, 4 reachable (--reachable 4)" in summary(rows, {}, wanted=4)
+    # Without spread every style reproduces every placement, and a placement counts when all classes accept it.
+    _fake_reach(monkeypatch, lambda i: i >= 2)
+    got = draw_reachable("crate_to_crate", 1, 5, ["careful", "no_marks"], skills, ["segmented", "frameless"], progress=False)
+    assert sorted({j.placement.index for j, _ in got}) == [0, 1, 2] and len(got) == 3 * 2 * 2
+
+
+def test_drawing_stops_at_its_bound_and_the_summary_says_so(monkeypatch):
+    from handloop.sim.study import DRAWS_PER_REACHABLE, _row, draw_reachable
+    from handloop.sim.study_report import summary
+
+    _fake_reach(monkeypatch, lambda i: i == 1)
+    got = draw_reachable("box_to_box", 2, 0, ["scripted"], {("box_to_box", "scripted"): {}}, ["segmented"], progress=False)
+    assert len(got) == DRAWS_PER_REACHABLE * 2
+    rows = [_row(j, r.ok, None, "", "", 0.0, 0.0, 0.0, r.why) for j, r in got]
+    assert (f"- box_to_box: 40 placements drawn, 39 classed unreachable, 1 reachable: fewer than the 2 asked for, "
+            f"drawing stopped at its bound of {DRAWS_PER_REACHABLE * 2} draws") in summary(rows, {}, wanted=2)
+    # A style that did not teach has no placements drawn for it.
+    assert draw_reachable("box_to_box", 2, 0, ["scripted"], {}, ["segmented"], progress=False) == []
+
+
+def test_study_options_reachable_and_speed_reach_the_study_and_its_runs(tmp_path, capsys, monkeypatch):
+    import math
+
+    from handloop.sim import session, study
+    from handloop.sim.placements import Placement
+
+    assert main(["experiment", "study", "--n", "3", "--reachable", "2", "--out", str(tmp_path / "s"), "--no-progress"]) == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+    assert main(["experiment", "study", "--reachable", "0", "--out", str(tmp_path / "s"), "--no-progress"]) == 2
+    asked = {}
+
+    def fake_study(tasks, n, seed, styles, methods, jobs, progress, **kw):
+        asked.update(n=n, **kw)
+        j = study.Job("crate_to_crate", "scripted", seed, Placement(0, (0.5, -0.3, 0.0), (0.5, 0.3, 0.0)), "segmented")
+        return [study._row(j, True, True, "", "", 1.0, 1.0, 1.0, "")], {}
+
+    monkeypatch.setattr(study, "run_study", fake_study)
+    out = tmp_path / "s"
+    assert main(["experiment", "study", "--task", "crate_to_crate", "--reachable", "3", "--speed", "max",
+                 "--methods", "segmented", "--out", str(out), "--no-progress"]) == 0
+    assert asked["n"] is None and asked["reachable"] == 3 and math.isinf(asked["speed"])
+    text = (out / "summary.md").read_text()
+    assert "placements drawn until 3 are reachable" in text and "speed max" in text
+    assert "- crate_to_crate: 1 placements drawn, 0 classed unreachable, 1 reachable: fewer than the 3 asked for" in text
+    # A job's speed is the pace its reproduction is planned at.
+    seen = {}
+
+    class Report:
+        feasibility, success, duration_s, plan_ms, wall_s, reasons, cause = None, True, 1.0, 1.0, 1.0, [], ""
+
+    def fake_reproduce(task, scene, provider, ref, **kw):
+        seen["planner"] = kw["planner"]
+        return Report()
+
+    monkeypatch.setattr(session, "reproduce", fake_reproduce)
+    monkeypatch.setattr(study, "_provider", lambda method, skill: (None, "1"))
+    study._init_worker({("crate_to_crate", "scripted"): {}})
+    job = study.Job("crate_to_crate", "scripted", 0, draw("crate_to_crate", 0, 0), "segmented", speed=2.0)
+    assert study.run_job(job).success is True
+    assert seen["planner"].planner.speed == 2.0
+
