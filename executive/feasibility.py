@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -90,16 +91,26 @@ def check_tree(root, ctx, inputs) -> Feasibility | None:
     or when the tree chooses its object while it runs (an object loop: each object's rules are
     planned when it is chosen).
     """
+    from handloop.executive.object_frames import step_frames
+    from handloop.executive.symmetric_grasp import choose
+
     planner = getattr(ctx.planner, "planner", None)
     if not isinstance(planner, TrajectoryPlanner) or not inputs.get("object"):
         return None
     roles = Roles(inputs.get("source"), inputs.get("sink"), inputs.get("object"))
-    return check_task(tree_steps(root), ctx.world, ctx.segments, planner, roles, str(inputs.get("skill", "")))
+    steps, skill = tree_steps(root), str(inputs.get("skill", ""))
+
+    def check() -> Feasibility:  # with the frames the steps will run in (a symmetric grasp turn, once chosen)
+        return check_task(steps, ctx.world, ctx.segments, planner, roles, skill, lambda step: step_frames(ctx, step, roles))
+
+    return choose(check(), check, ctx, roles, skill, steps)  # refused as taught: the block's symmetric grasps
 
 
 def check_task(steps: list[str], world: WorldState, segments: SegmentProvider, planner: TrajectoryPlanner, roles: Roles,
-               skill: str) -> Feasibility:
-    """Plan ``steps`` in order from the world as observed now, each from the planned end of the last."""
+               skill: str, frames_of: Callable[[str], Frames] | None = None) -> Feasibility:
+    """Plan ``steps`` in order from the world as observed now, each from the planned end of the last.
+
+    ``frames_of``: the frames a step runs in (default: source and sink where they were observed)."""
     from handloop.executive.planning import planning_scene
 
     t0 = time.perf_counter()
@@ -111,7 +122,7 @@ def check_task(steps: list[str], world: WorldState, segments: SegmentProvider, p
     for step in steps:
         t = time.perf_counter()
         try:
-            parts = segments.parts(skill, step, frames, planner.panda.fk(q))
+            parts = segments.parts(skill, step, frames_of(step) if frames_of else frames, planner.panda.fk(q))
             plan = planner.plan(step, parts, q, scene, allowed_contacts(step, roles.source or "", roles.sink or "", roles.object))
         except (PlanningError, NoSegment) as e:
             out.rules.append(RuleCheck(step, False, (time.perf_counter() - t) * 1e3, str(e), causes.of_planning(e)))

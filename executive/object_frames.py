@@ -57,7 +57,12 @@ class TaughtObject:
     @property
     def symmetry(self) -> float:
         """The turn (rad) under which the object's footprint looks the same."""
-        return np.pi / 2 if abs(self.size[0] - self.size[1]) < SQUARE_TOLERANCE else np.pi
+        return symmetry_of(self.size)
+
+
+def symmetry_of(size: tuple[float, ...]) -> float:
+    """The turn (rad) about its vertical axis under which a block of ``size`` looks the same."""
+    return np.pi / 2 if abs(size[0] - size[1]) < SQUARE_TOLERANCE else np.pi
 
 
 def planar(T: np.ndarray) -> np.ndarray:
@@ -117,18 +122,24 @@ class ObjectTargets(Protocol):
 
 OBJECTS = "objects"
 """The key of the object loop in the context's services."""
+GRASP_TURN = "grasp_turn"
+"""The key of a single-object task's symmetric grasp turn in the context's services
+(:class:`executive.symmetric_grasp.GraspTurn`, chosen by the whole-task check)."""
 
 
 def step_frames(ctx: Any, step: str, roles: Roles) -> Frames:
     """The frames a step's segment runs in now: the source and sink where they were observed,
-    mapped to the chosen object and its place when the context runs an object loop."""
+    mapped to the chosen object and its place when the context runs an object loop, or turned by
+    the symmetric grasp turn the whole-task check chose for a single object."""
     world = ctx.world
     source = _pose(world, roles.source)
     sink = _pose(world, roles.sink)
-    loop: ObjectTargets | None = ctx.services.get(OBJECTS) if getattr(ctx, "services", None) else None
+    services = getattr(ctx, "services", None) or {}
+    loop: ObjectTargets | None = services.get(OBJECTS)
     a = loop.assignment(roles.object) if loop is not None else None
     if a is None:
-        return Frames(source, sink)
+        turn = services.get(GRASP_TURN)
+        return turn.frames(step, Frames(source, sink)) if turn is not None else Frames(source, sink)
     taught = loop.taught
     if step in PICK_STEPS and roles.object in world.blocks:
         T_now = g.inverse(source) @ world.blocks[roles.object].T_world
@@ -137,6 +148,12 @@ def step_frames(ctx: Any, step: str, roles: Roles) -> Frames:
     if step in PLACE_STEPS and a.T_sink_place is not None:
         sink = place_frame(sink, a.T_sink_place, taught)
     return Frames(source, sink)
+
+
+def frames_repair(ctx: Any, step: str) -> str:
+    """What the symmetric grasp turn changed for ``step`` ("" when it runs as taught), for its feedback."""
+    turn = (getattr(ctx, "services", None) or {}).get(GRASP_TURN)
+    return turn.note if turn is not None and step in PICK_STEPS | PLACE_STEPS else ""
 
 
 def _pose(world: Any, cid: str | None) -> np.ndarray:

@@ -28,7 +28,7 @@ from py_trees.common import Status
 
 from handloop.executive import causes
 from handloop.executive.context import Context, StepRecord
-from handloop.executive.object_frames import step_frames
+from handloop.executive.object_frames import frames_repair, step_frames
 from handloop.executive.plan_worker import snapshot
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.robot import NO_COMMAND, Action, JointTrajectory
@@ -196,8 +196,9 @@ class StepNode(py_trees.behaviour.Behaviour):
         self._plan_ms = plan.plan_ms
         self._items = plan.items
         self._chain = joint_chain(q_start, plan.items)
+        repairs = [r for r in (frames_repair(self.ctx, self.step), *(getattr(plan, "repairs", None) or [])) if r]
         self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms" + (
-            f"; repaired: {'; '.join(plan.repairs)}" if getattr(plan, "repairs", None) else "")
+            f"; repaired: {'; '.join(repairs)}" if repairs else "")
         if self._items and self._send():
             self._prepare_next(plan)
 

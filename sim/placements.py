@@ -18,8 +18,13 @@ block leaves under the board). Each is solved
 along its taught poses with one continuous IK branch (the path IK's bound on joint steps), from
 the arm's home and from fixed other postures (:data:`ARC_SEEDS`), keeping the clearance at every
 waypoint (the arc from everything but its own lid, which moves with the hand; the pull-out with
-the block held). A study counts success only over the placements this check classes reachable,
-and reports how many it did not.
+the block held). A block looks the same turned by its symmetry, so reproduction may grasp it with
+the hand turned by a symmetric alternative when the taught grasp yaw is refused
+(:mod:`executive.symmetric_grasp`); the check therefore accepts a placement when the taught grasp
+yaw or one of those alternatives passes it: the source's poses and pull-out turned about the
+block's vertical axis, the sink's about the axis where the taught transfer let it go, one turn for
+both (the lid arcs are not turned). A study counts success only over the placements this check
+classes reachable, and reports how many it did not.
 """
 
 from __future__ import annotations
@@ -32,7 +37,9 @@ from handloop.executive.motion.allowed import GRIPPER, HELD, AllowedContacts
 from handloop.executive.motion.collision import PlanningScene
 from handloop.executive.motion.ik import IKError, resample
 from handloop.executive.motion.planner import TrajectoryPlanner
+from handloop.executive.object_frames import symmetry_of
 from handloop.executive.placement import placement_problems
+from handloop.executive.symmetric_grasp import GraspTurn, grasp_turn, symmetric_turns
 from handloop.executive.scene import ContainerSpec, Scene
 from handloop.sim.configurations import BLOCK, SINK, SOURCE, TASK_KINDS, Pose, container, scene_for
 
@@ -84,14 +91,16 @@ class Reach:
     why: str = ""
 
 
-def key_poses(skill, frame: str, container_spec: ContainerSpec) -> dict[str, np.ndarray]:
-    """Entry and grasp poses ``T_frame_tcp`` of ``frame`` (source or sink) from a segmented skill.
+def key_poses(skill, frame: str, container_spec: ContainerSpec, turn: np.ndarray = np.eye(4)) -> dict[str, np.ndarray]:
+    """Entry and grasp poses ``T_frame_tcp`` of ``frame`` (source or sink) from a segmented skill,
+    the taught segment turned by ``turn`` (in the frame: a symmetric grasp turn).
 
     The container geometry is the same at every placement, so these poses are too.
     """
     rule = skill.rule("approach" if frame == "source" else "placedown")
     motion = rule.motions[0] if frame == "source" else rule.motions[-1]
     _, T = motion.rollout()
+    T = turn @ T
     lo, hi = _outer_box(container_spec)
     p = T[:, :3, 3]
     inside = np.all((p >= lo - ENTRY_MARGIN) & (p <= hi + ENTRY_MARGIN), axis=1)
@@ -120,11 +129,13 @@ def _outer_box(c: ContainerSpec) -> tuple[np.ndarray, np.ndarray]:
     return np.array([-ox, -oy, 0.0]), np.array([ox, oy, h])
 
 
-def dictated_paths(skill, frame: str, c: ContainerSpec) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+def dictated_paths(skill, frame: str, c: ContainerSpec, turn: np.ndarray = np.eye(4)
+                   ) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     """The motions container ``c`` dictates (see the module doc): name -> (t, T_frame_tcp, grasp width).
 
     A lid's arc for a box, the pull-out for a shelf (a container with a board over its opening)
-    up to where the TCP leaves the shelf's outer box.
+    up to where the TCP leaves the shelf's outer box; the pull-out turned by ``turn`` (the block's
+    symmetric grasp turn; the lid's arc is the lid's own).
     """
     out = {}
     if c.has_lid:
@@ -138,6 +149,7 @@ def dictated_paths(skill, frame: str, c: ContainerSpec) -> dict[str, tuple[np.nd
         grasp = next((p for p in rule.parts if getattr(p, "kind", "") == "grasp"), None) if rule is not None else None
         if grasp is not None:  # dictated only until the TCP is out of the shelf's outer box (then free space)
             t, T = rule.motions[0].rollout()
+            T = turn @ T
             lo, hi = _outer_box(c)
             p = T[:, :3, 3]
             out_of = np.flatnonzero(~np.all((p >= lo - ENTRY_MARGIN) & (p <= hi + ENTRY_MARGIN), axis=1))
@@ -146,33 +158,59 @@ def dictated_paths(skill, frame: str, c: ContainerSpec) -> dict[str, tuple[np.nd
     return out
 
 
+def grasp_turns(skill, scene: Scene) -> list[GraspTurn | None]:
+    """The grasp yaws the check tries: as taught (None), then the block's symmetric alternatives whose
+    block ends where the taught transfer set it down (:func:`executive.symmetric_grasp.grasp_turn`)."""
+    block = scene.block(BLOCK)
+    T_source_block = block.T_container(scene.container(SOURCE))
+    grasp, release = skill.rule("approach").motions[-1].goal, skill.rule("placedown").motions[-1].goal
+    symmetry = symmetry_of(block.size)
+    turns = [grasp_turn(t, symmetry, T_source_block, grasp, release) for t in symmetric_turns(symmetry)]
+    return [None] + [t for t in turns if t is not None]
+
+
 def reachable(task: str, placement: Placement, skill, planner: TrajectoryPlanner) -> Reach:
     """Whether the placement's entry and grasp poses and the motions its containers dictate are
-    reachable with clearance (see the module doc)."""
+    reachable with clearance, at the taught grasp yaw or a symmetric alternative (see the module doc)."""
     scene = scene_for(task, None, placement.source, placement.sink)
     lids = open_lids(scene, skill)
     obstacles = PlanningScene.from_scene(scene, lid_angles=lids)
     world = planner.collision.compile(obstacles, AllowedContacts(frozenset({(GRIPPER, BLOCK)})))
+    first = ""
+    for turn in grasp_turns(skill, scene):
+        why = _grasps(planner, scene, world, skill, turn)
+        if not why:
+            return Reach(True)
+        if why.startswith(("source lid arc", "sink lid arc")):
+            return Reach(False, why)  # the lid's own motion: no grasp yaw changes it
+        first = first or why
+    return Reach(False, first)
+
+
+def _grasps(planner: TrajectoryPlanner, scene: Scene, world, skill, turn: GraspTurn | None) -> str:
+    """"" when the entry and grasp poses of source and sink and the dictated motions are reachable with
+    clearance, the block's grasp turned by ``turn`` (None: as taught), else why not."""
+    turns = {"source": turn.T_source if turn else np.eye(4), "sink": turn.T_sink if turn else np.eye(4)}
     grasped = {}
     for frame, cid in (("source", SOURCE), ("sink", SINK)):
         c = scene.container(cid)
         q = None
-        for name, T in key_poses(skill, frame, c).items():  # entry first: the grasp is seeded from it
+        for name, T in key_poses(skill, frame, c, turns[frame]).items():  # entry first: the grasp is seeded from it
             try:
                 q = planner.ik.solve_pose(c.T_world @ T) if q is None else planner.ik.solve_pose(c.T_world @ T, q)
             except IKError as e:
-                return Reach(False, f"{frame} {name} pose unreachable: {e.reason}")
+                return f"{frame} {name} pose unreachable: {e.reason}"
             hits = planner.collision.check_config(q, world)
             if hits:
-                return Reach(False, f"{frame} {name} pose: {hits[0].body} within clearance of {hits[0].obstacle}")
+                return f"{frame} {name} pose: {hits[0].body} within clearance of {hits[0].obstacle}"
         grasped[frame] = q
     for frame, cid in (("source", SOURCE), ("sink", SINK)):
         c = scene.container(cid)
-        for name, (t, T, width) in dictated_paths(skill, frame, c).items():
+        for name, (t, T, width) in dictated_paths(skill, frame, c, turns[frame]).items():
             why = _follow(planner, scene, cid, name, t, c.T_world @ T, width, grasped[frame])
             if why:
-                return Reach(False, f"{frame} {name} {why}")
-    return Reach(True)
+                return f"{frame} {name} {why}"
+    return ""
 
 
 def _follow(planner: TrajectoryPlanner, scene: Scene, cid: str, name: str, t: np.ndarray, T: np.ndarray,
