@@ -629,8 +629,25 @@ class Teacher:
             # Running past the goal and back happens late and quickly: the hand's peak speed is
             # there, not at mid-way, and the teacher keeps that under the style's peak too.
             seconds = max(seconds, _peak_speed(Reach(T0, T1, 1.0, 1.0, bow, controls, overshoot)) / st.peak_speed)
+            # So are the joints' peaks, which the net joint motion above does not see: at the
+            # IK's speed clip the command would reverse at once and the arm, asked for more torque
+            # than it has, fall behind (random seed 0's first move stopped on 0.5 rad at joint 4).
+            seconds = max(seconds, *(self._joint_peak(Reach(T0, T1, 1.0, k, bow, controls, overshoot)) for k in st.skew))
         self.teleop.follow_reach(Reach(T0, T1, self.person.seconds(seconds), self.person.skew(), bow, controls, overshoot))
         self._catch_up(what)
+
+    def _joint_peak(self, reach: Reach, samples: int = 100) -> float:
+        """The commanded joints' highest speed along ``reach`` (from where they are now), as a
+        fraction of the IK's joint speed clip: the shortest duration (s) per second of ``reach``
+        that keeps the joint stream under the clip."""
+        t = np.linspace(0.0, reach.duration, samples)
+        p, quat = reach.sample(t)
+        q, path = self.teleop.q_cmd.copy(), []
+        for pi, qi in zip(p, quat):
+            q, _ = self.ik.solve(q, g.pose_to_transform(pi, qi), iterations=400, tol=1e-4)
+            path.append(q)
+        rate = np.abs(np.diff(np.array(path), axis=0)) / np.diff(t)[:, None]
+        return float(np.max(rate / (self.ik.dq_step / CONTROL_DT))) * reach.duration
 
     def _arc(self, s: LidArc) -> None:
         box = self.sim.scene.container(s.container)

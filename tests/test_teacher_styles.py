@@ -145,6 +145,9 @@ def test_a_braced_hand_trembles_only_as_much_as_the_scripted_teacher_and_ramps_t
     ("box_to_box", "diagonal", 0),  # slanted into the sink box from behind: the block hit its open lid
     ("crate_to_crate", "sloppy", 0),  # overshot so late and fast that the arm stopped on a tracking error
     ("crate_to_crate", "random", 2),  # a 1.9 mm tremor pressed the hand onto the source's walls
+    # overshot from home with the joint stream at the IK's speed clip: the command reversed at once
+    # and the arm, short of torque, fell 0.5 rad behind at joint 4 (tracking-error stop)
+    ("crate_to_crate", "random", 0),
 ])
 def test_every_style_teaches_where_it_failed_before(task, name, seed):
     lesson = demonstrate(task, config=1, seed=seed, style=name)
