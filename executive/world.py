@@ -16,6 +16,7 @@ back to the last known value, and the check messages say which facts were used.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +59,8 @@ class Observation:
         A robot or sensor that reports NaN is broken; planning from its numbers would send NaN
         to the motors, so the world refuses the whole observation (:attr:`WorldState.fault`).
         """
+        if self._plainly_fine():
+            return None
         checks: list[tuple[str, object, tuple[int, ...] | None]] = [
             ("time", self.time, ()), ("joint positions", self.q, None), ("gripper width", self.gripper_width, ()),
             ("TCP pose", self.T_world_tcp, (4, 4)),
@@ -81,6 +84,30 @@ class Observation:
         if not MIN_GRIPPER_WIDTH <= float(self.gripper_width) <= MAX_GRIPPER_WIDTH:
             return f"gripper width {float(self.gripper_width)} m is outside [{MIN_GRIPPER_WIDTH}, {MAX_GRIPPER_WIDTH}] m"
         return None
+
+    def _plainly_fine(self) -> bool:
+        """The common case of :meth:`problem` in one cheap pass (it runs every tick): every value
+        an array or float of its shape, all of them finite (a NaN or inf makes their sum
+        non-finite), the gripper width in range. False sends the observation through the
+        value-by-value checks, which name what is wrong (or find nothing: a sum can overflow)."""
+        q, T = self.q, self.T_world_tcp
+        if not (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64
+                and type(T) is np.ndarray and T.shape == (4, 4) and T.dtype == np.float64):
+            return False
+        time, width = self.time, self.gripper_width
+        if not (isinstance(time, float) and isinstance(width, float) and MIN_GRIPPER_WIDTH <= width <= MAX_GRIPPER_WIDTH):
+            return False
+        total = time + width + float(q.sum()) + float(T.sum())
+        for poses in (self.containers, self.blocks):
+            for v in poses.values():
+                if type(v) is not np.ndarray or v.shape != (4, 4) or v.dtype != np.float64:
+                    return False
+                total += float(v.sum())
+        for a in self.lid_angles.values():
+            if not isinstance(a, float):
+                return False
+            total += a
+        return math.isfinite(total)
 
 
 @dataclass(frozen=True)
@@ -224,8 +251,8 @@ class WorldState:
             return False
         if finger_contacts is not None and finger_contacts.get(b.id, 0) < 2:
             return False
-        if b.observed:
-            return bool(np.linalg.norm(b.T_world[:3, 3] - self.robot.T_world_tcp[:3, 3]) < NEAR_TCP)
+        if b.observed:  # every tick: plain floats
+            return math.dist(b.T_world[:3, 3].tolist(), self.robot.T_world_tcp[:3, 3].tolist()) < NEAR_TCP
         return True
 
     # --- the paper's predicates ----------------------------------------------------------

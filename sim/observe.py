@@ -68,6 +68,9 @@ class ContactScanner:
     def __init__(self, index: ModelIndex) -> None:
         self.index = index
         self._pairs: dict[tuple[int, int], tuple[str, str] | None] = {}
+        self._geom: list[list[int]] = []  # the last step's contacts: geom pairs, constraint rows,
+        self._adr: list[int] = []  # and which of them are reported under what name
+        self._rows: list[tuple[tuple[str, str], int]] = []
 
     def _pair(self, g1: int, g2: int) -> tuple[str, str] | None:
         ix = self.index
@@ -87,15 +90,17 @@ class ContactScanner:
         if data.ncon == 0:
             return {}
         con = data.contact
+        geom, adr = con.geom.tolist(), con.efc_address.tolist()
+        if geom != self._geom or adr != self._adr:
+            # The contacts usually stay the same from one step to the next: which of them count,
+            # under what name and in which constraint row is worked out only when they change.
+            self._geom, self._adr = geom, adr
+            self._rows = [(key, a) for (g1, g2), a in zip(geom, adr) if a >= 0
+                          and (key := self._pairs[(g1, g2)] if (g1, g2) in self._pairs else self._pair(g1, g2)) is not None]
         efc_force = data.efc_force
-        known = self._pairs
         out: dict[tuple[str, str], float] = {}
-        for (g1, g2), adr in zip(con.geom.tolist(), con.efc_address.tolist()):
-            if adr < 0:
-                continue
-            key = known[(g1, g2)] if (g1, g2) in known else self._pair(g1, g2)
-            if key is not None:
-                out[key] = out.get(key, 0.0) + float(efc_force[adr])  # elliptic cones: row 0 is normal
+        for key, a in self._rows:
+            out[key] = out.get(key, 0.0) + float(efc_force[a])  # elliptic cones: row 0 is normal
         return out
 
 
@@ -104,8 +109,8 @@ def scan_contacts(model: mujoco.MjModel, data: mujoco.MjData, index: ModelIndex)
     return [Contact(a, b, f) for (a, b), f in ContactScanner(index).forces(data).items()]
 
 
-def _T(p: np.ndarray, xmat: np.ndarray) -> np.ndarray:
-    """A 4x4 transform from a position and a row-major 3x3 rotation (9 values)."""
+def pose_of(p: np.ndarray, xmat: np.ndarray) -> np.ndarray:
+    """A 4x4 transform from a position and a row-major 3x3 rotation (9 values, as MuJoCo keeps them)."""
     m, (x, y, z) = xmat.tolist(), p.tolist()
     return np.array([[m[0], m[1], m[2], x], [m[3], m[4], m[5], y], [m[6], m[7], m[8], z], [0.0, 0.0, 0.0, 1.0]])
 
@@ -120,7 +125,7 @@ def observe(sim) -> SimObservation:
     R = np.empty(9)
     for bid, (_, qadr, dadr) in ix.blocks.items():
         mujoco.mju_quat2Mat(R, qpos[qadr + 3 : qadr + 7])
-        blocks[bid] = _T(qpos[qadr : qadr + 3], R)
+        blocks[bid] = pose_of(qpos[qadr : qadr + 3], R)
         vx, vy, vz, wx, wy, wz = qvel[dadr : dadr + 6].tolist()
         speeds[bid] = (math.sqrt(vx * vx + vy * vy + vz * vz), math.sqrt(wx * wx + wy * wy + wz * wz))
     touching: dict[str, list[str]] = {}
@@ -133,7 +138,7 @@ def observe(sim) -> SimObservation:
         dq=qvel[ix.arm_dof].copy(),
         gripper_width=float(qpos[ix.finger_qpos[0]] + qpos[ix.finger_qpos[1]]),
         T_world_tcp=T_world_tcp,
-        containers={cid: _T(xpos[b], xmat[b]) for cid, b in ix.containers.items()},
+        containers=sim.container_poses(),
         lid_angles={cid: float(qpos[qadr]) for cid, (qadr, _) in ix.lids.items()},
         blocks=blocks,
         block_speeds=speeds,

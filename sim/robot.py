@@ -36,14 +36,13 @@ from typing import Iterable
 import mujoco
 import numpy as np
 
-from handloop.executive import geometry as g
 from handloop.executive.motion.timing import TimingError, stop_trajectory
 from handloop.executive.robot import NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
 from handloop.executive.robot_model import PANDA
 from handloop.executive.scene import Scene
 from handloop.sim import panda
 from handloop.sim.builder import ModelIndex, build_model
-from handloop.sim.observe import Contact, ContactScanner
+from handloop.sim.observe import Contact, ContactScanner, pose_of
 
 OMEGA = 2 * np.pi * 10.0  # rad/s: bandwidth of the joint loop (about 10 Hz)
 KP = OMEGA**2
@@ -214,8 +213,14 @@ class SimRobot:
         self._tau = np.zeros(model.nv)
         self._acc_arm, self._tau_arm = self._acc[ix.arm_dof], self._tau[ix.arm_dof]
         self._e, self._kp_e = np.zeros(7), np.zeros(7)
-        self._fingers = tuple(int(a) for a in ix.finger_qpos) + tuple(int(a) for a in ix.finger_dof)
+        fq, fv = (int(a) for a in ix.finger_qpos), (int(a) for a in ix.finger_dof)
+        (f0, f1), (v0, v1) = fq, fv
+        if f1 != f0 + 1 or v1 != v0 + 1:
+            raise ValueError("SimRobot: the two finger joints' addresses must be consecutive")
+        self._fingers = f0, v0
+        self._gripper_act = int(ix.gripper_act)
         self._kin_time = self._com_time = -1.0
+        self._container_poses: dict[str, np.ndarray] | None = None
         self._command_ids = itertools.count(1)  # never reset: an id names one command for good
         self._reset_commands()
 
@@ -309,7 +314,19 @@ class SimRobot:
         """``T_world_tcp`` now (4x4)."""
         self._sync_kinematics()
         s = self.index.tcp_site
-        return g.transform(self.data.site_xmat[s].reshape(3, 3), self.data.site_xpos[s])
+        return pose_of(self.data.site_xpos[s], self.data.site_xmat[s])
+
+    def container_poses(self) -> dict[str, np.ndarray]:
+        """``T_world`` of every container (a fresh copy each call: the caller may keep it).
+
+        Containers are bodies fixed to the world (``ModelIndex.containers``): their poses are
+        read once and kept.
+        """
+        if self._container_poses is None:
+            self._sync_kinematics()
+            d = self.data
+            self._container_poses = {cid: pose_of(d.xpos[b], d.xmat[b]) for cid, b in self.index.containers.items()}
+        return {cid: T.copy() for cid, T in self._container_poses.items()}
 
     def tcp_jacobian(self) -> np.ndarray:
         """The TCP's 6x7 Jacobian (linear rows first, world frame) over the arm joints."""
@@ -420,16 +437,17 @@ class SimRobot:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps, each: sense, control, integrate, record contacts."""
         m, d = self.model, self.data
-        step1, step2, control_arm, control_gripper = mujoco.mj_step1, mujoco.mj_step2, self._control_arm, self._control_gripper
+        step1, step2, control = mujoco.mj_step1, mujoco.mj_step2, self._control
         scan, record = self._scanner.forces, self.contact_log.update_pairs
+        contacts = self._contacts
         for _ in range(n):
             step1(m, d)
-            control_arm()
-            control_gripper()
+            control()
             step2(m, d)
-            self._contacts = contacts = scan(d)
+            contacts = scan(d)
             if contacts:
                 record(d.time, contacts)
+        self._contacts = contacts  # only the last step's are asked for
 
     def contacts(self) -> list[Contact]:
         """Contact pairs of robot bodies and blocks in the last physics step."""
@@ -453,9 +471,21 @@ class SimRobot:
             return self._stream_q, self._stream_dq, _ZERO7
         return self._q_hold, _ZERO7, _ZERO7
 
-    def _control_arm(self) -> None:
-        t = self.data.time
-        q_ref, dq_ref, ddq_ref = self._reference(t)
+    def _control(self) -> None:
+        """One physics step's commands: the arm's computed torque, then the gripper's loop.
+
+        One method with the state in locals: this runs 1000 times per sim second, and each
+        attribute or call saved here is a measurable share of the sim's speed.
+        """
+        d = self.data
+        t = d.time
+        mode = self._mode
+        if mode is _Mode.TRAJECTORY:
+            q_ref, dq_ref, ddq_ref = self._samples.sample(t - self._traj_t0)
+        elif mode is _Mode.HOLD:
+            q_ref, dq_ref, ddq_ref = self._q_hold, _ZERO7, _ZERO7
+        else:
+            q_ref, dq_ref, ddq_ref = self._reference(t)
         e, acc = self._e, self._acc_arm
         np.subtract(q_ref, self._q, out=e)
         self._error = error = max(map(abs, e.tolist()))
@@ -464,24 +494,24 @@ class SimRobot:
         acc *= KD
         acc += ddq_ref
         acc += np.multiply(e, KP, out=self._kp_e)
-        mujoco.mj_mulM(self.model, self.data, self._tau, self._acc)
+        mujoco.mj_mulM(self.model, d, self._tau, self._acc)
         # MuJoCo clamps the command to the actuators' ctrlrange, the effort limits (sim.panda).
         np.add(self._tau_arm, self._bias, out=self._ctrl)
-        mode = self._mode
         if mode is _Mode.TRAJECTORY or mode is _Mode.STREAM:
             if error > self._max_error:
                 self._max_error = error
             if error > self.tracking_limit:
                 self._fail_tracking(e, t)
-                return
-        if mode is _Mode.TRAJECTORY and t - self._traj_t0 >= self._traj.duration:
-            if error < SETTLE_TOLERANCE or t - self._traj_t0 > self._traj.duration + SETTLE_TIMEOUT:
-                self._arm = Action.SUCCEEDED
-                self._q_hold = self._traj.q[-1].copy()
-                self._mode = _Mode.HOLD
+            elif mode is _Mode.TRAJECTORY:
+                into, duration = t - self._traj_t0, self._traj.duration
+                if into >= duration and (error < SETTLE_TOLERANCE or into > duration + SETTLE_TIMEOUT):
+                    self._arm = Action.SUCCEEDED
+                    self._q_hold = self._traj.q[-1].copy()
+                    self._mode = _Mode.HOLD
         elif mode is _Mode.BRAKE and t - self._brake_t0 >= self._brake.duration:
             self._q_hold = self._brake.end[0].copy()
             self._mode = _Mode.HOLD
+        self._control_gripper(d)
 
     def _fail_tracking(self, e: np.ndarray, t: float) -> None:
         j = int(np.argmax(np.abs(e)))
@@ -490,20 +520,21 @@ class SimRobot:
         self._message = f"{what}: tracking error {abs(e[j]):.3f} rad at {panda.ARM_JOINTS[j]} (limit {self.tracking_limit}) at t={t:.3f} s"
         self._start_brake()
 
-    def _control_gripper(self) -> None:
-        d = self.data
-        f0, f1, v0, v1 = self._fingers
-        qpos, qvel = d.qpos, d.qvel
-        w = float(qpos[f0] + qpos[f1])
-        dw = float(qvel[v0] + qvel[v1])
+    def _control_gripper(self, d: mujoco.MjData) -> None:
+        f0, v0 = self._fingers
+        # The two finger joints are consecutive (checked in __init__): one read each.
+        a, b = d.qpos[f0 : f0 + 2].tolist()
+        va, vb = d.qvel[v0 : v0 + 2].tolist()
+        w, dw = a + b, va + vb
+        goal, w_ref = self._gripper_goal, self._w_ref
         step = self._gripper_speed * self._dt
-        self._w_ref += min(max(self._gripper_goal - self._w_ref, -step), step)
+        self._w_ref = w_ref = w_ref + min(max(goal - w_ref, -step), step)
         force = self._gripper_force
-        d.ctrl[self.index.gripper_act] = min(max(GRIPPER_KP * (self._w_ref - w), -force), force)
+        d.ctrl[self._gripper_act] = min(max(GRIPPER_KP * (w_ref - w), -force), force)
         if self._gripper is not Action.RUNNING:
             return
-        ramp_done = self._w_ref == self._gripper_goal
-        blocked = abs(self._w_ref - w) > 0.002
+        ramp_done = w_ref == goal
+        blocked = abs(w_ref - w) > 0.002
         self._still_steps = self._still_steps + 1 if abs(dw) < GRIPPER_STALL_SPEED and (ramp_done or blocked) else 0
         if self._gripper_mode == "grasp":
             if self._still_steps >= GRIPPER_STALL_STEPS:
@@ -512,11 +543,11 @@ class SimRobot:
                 else:
                     self._gripper = Action.FAILED
                     self._message = f"grasp: fingers stopped at {w * 1000:.1f} mm, expected {self._grasp_width * 1000:.1f} +- {self._grasp_epsilon * 1000:.1f} mm"
-        elif ramp_done and abs(w - self._gripper_goal) < 0.001 and abs(dw) < GRIPPER_STALL_SPEED:
+        elif ramp_done and abs(w - goal) < 0.001 and abs(dw) < GRIPPER_STALL_SPEED:
             self._gripper = Action.SUCCEEDED
-        elif self._still_steps >= GRIPPER_STALL_STEPS and abs(w - self._gripper_goal) >= 0.002:
+        elif self._still_steps >= GRIPPER_STALL_STEPS and abs(w - goal) >= 0.002:
             self._gripper = Action.FAILED
-            self._message = f"gripper_move: blocked at {w * 1000:.1f} mm on the way to {self._gripper_goal * 1000:.1f} mm"
+            self._message = f"gripper_move: blocked at {w * 1000:.1f} mm on the way to {goal * 1000:.1f} mm"
 
 
 class SimClock:
