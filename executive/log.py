@@ -40,16 +40,18 @@ class TransitionLog:
         # Depth first: a node's start is written on the way down, its end on the way up, so an
         # earlier sibling finishes before a later one starts and children before their parent.
         last = self._last
+        # Every tick visits every node: the statuses as locals (an Enum member's lookup is not free).
+        invalid, success, failure = Status.INVALID, Status.SUCCESS, Status.FAILURE
 
         def visit(node: py_trees.behaviour.Behaviour, path: str) -> None:
             status = node.status
-            old = last.get(id(node), Status.INVALID)
+            old = last.get(id(node), invalid)
             entry = None
-            if status != old:  # most ticks change nothing: build the entry only for a change
+            if status is not old:  # most ticks change nothing: build the entry only for a change
                 entry = {"t": round(t, 4), "node": path, "from": old.name, "to": status.name,
                          "feedback": node.feedback_message}
                 last[id(node)] = status
-            terminal = status is Status.SUCCESS or status is Status.FAILURE
+            terminal = status is success or status is failure
             if entry is not None and not terminal:
                 changes.append((node, entry))
             for child in node.children:

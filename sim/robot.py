@@ -122,6 +122,11 @@ class _Mode(enum.Enum):
     STREAM = "stream"
 
 
+# The modes and the running action under plain module names: the physics step compares with
+# them at every step, and looking up an Enum member costs more than the comparison itself.
+_TRAJECTORY, _HOLD, _BRAKE, _STREAM = _Mode.TRAJECTORY, _Mode.HOLD, _Mode.BRAKE, _Mode.STREAM
+_RUNNING = Action.RUNNING
+
 _ZERO7 = np.zeros(7)
 _ZERO7.flags.writeable = False
 
@@ -463,11 +468,11 @@ class SimRobot:
 
     def _reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         mode = self._mode
-        if mode is _Mode.TRAJECTORY:
+        if mode is _TRAJECTORY:
             return self._samples.sample(t - self._traj_t0)
-        if mode is _Mode.BRAKE:
+        if mode is _BRAKE:
             return self._brake.sample(t - self._brake_t0)
-        if mode is _Mode.STREAM:
+        if mode is _STREAM:
             return self._stream_q, self._stream_dq, _ZERO7
         return self._q_hold, _ZERO7, _ZERO7
 
@@ -480,9 +485,9 @@ class SimRobot:
         d = self.data
         t = d.time
         mode = self._mode
-        if mode is _Mode.TRAJECTORY:
+        if mode is _TRAJECTORY:
             q_ref, dq_ref, ddq_ref = self._samples.sample(t - self._traj_t0)
-        elif mode is _Mode.HOLD:
+        elif mode is _HOLD:
             q_ref, dq_ref, ddq_ref = self._q_hold, _ZERO7, _ZERO7
         else:
             q_ref, dq_ref, ddq_ref = self._reference(t)
@@ -497,25 +502,25 @@ class SimRobot:
         mujoco.mj_mulM(self.model, d, self._tau, self._acc)
         # MuJoCo clamps the command to the actuators' ctrlrange, the effort limits (sim.panda).
         np.add(self._tau_arm, self._bias, out=self._ctrl)
-        if mode is _Mode.TRAJECTORY or mode is _Mode.STREAM:
+        if mode is _TRAJECTORY or mode is _STREAM:
             if error > self._max_error:
                 self._max_error = error
             if error > self.tracking_limit:
                 self._fail_tracking(e, t)
-            elif mode is _Mode.TRAJECTORY:
+            elif mode is _TRAJECTORY:
                 into, duration = t - self._traj_t0, self._traj.duration
                 if into >= duration and (error < SETTLE_TOLERANCE or into > duration + SETTLE_TIMEOUT):
                     self._arm = Action.SUCCEEDED
                     self._q_hold = self._traj.q[-1].copy()
-                    self._mode = _Mode.HOLD
-        elif mode is _Mode.BRAKE and t - self._brake_t0 >= self._brake.duration:
+                    self._mode = _HOLD
+        elif mode is _BRAKE and t - self._brake_t0 >= self._brake.duration:
             self._q_hold = self._brake.end[0].copy()
-            self._mode = _Mode.HOLD
+            self._mode = _HOLD
         self._control_gripper(d)
 
     def _fail_tracking(self, e: np.ndarray, t: float) -> None:
         j = int(np.argmax(np.abs(e)))
-        what = self._traj.name if self._mode is _Mode.TRAJECTORY and self._traj.name else self._mode.value
+        what = self._traj.name if self._mode is _TRAJECTORY and self._traj.name else self._mode.value
         self._arm = Action.FAILED
         self._message = f"{what}: tracking error {abs(e[j]):.3f} rad at {panda.ARM_JOINTS[j]} (limit {self.tracking_limit}) at t={t:.3f} s"
         self._start_brake()
@@ -531,7 +536,7 @@ class SimRobot:
         self._w_ref = w_ref = w_ref + min(max(goal - w_ref, -step), step)
         force = self._gripper_force
         d.ctrl[self._gripper_act] = min(max(GRIPPER_KP * (w_ref - w), -force), force)
-        if self._gripper is not Action.RUNNING:
+        if self._gripper is not _RUNNING:
             return
         ramp_done = w_ref == goal
         blocked = abs(w_ref - w) > 0.002
