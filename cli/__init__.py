@@ -46,11 +46,15 @@ def _overview() -> str:
     return "\n".join(lines)
 
 
-def parser() -> argparse.ArgumentParser:
-    """The whole command line: one sub-parser per module of :data:`COMMANDS`."""
+def parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line: one sub-parser per module of :data:`COMMANDS` (with ``only``, just
+    that command's: a command's options may import what it needs, e.g. OpenCV for camera names,
+    and a light command should not pay for another's)."""
     top = Parser(prog="handloop")
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
+        if only is not None and command.NAME != only:
+            continue
         p = sub.add_parser(command.NAME, help=command.HELP, description=getattr(command, "DESCRIPTION", command.HELP))
         command.add_arguments(p)
         p.set_defaults(run=command.run)
@@ -73,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return USAGE_EXIT
     name = argv[0]
     try:
-        args = parser().parse_args(argv)
+        args = parser(only=name).parse_args(argv)
         return int(args.run(args) or 0)
     except KeyboardInterrupt:
         print(f"handloop {name}: interrupted", file=sys.stderr)

@@ -23,7 +23,6 @@ from pathlib import Path
 from handloop.cli import options
 from handloop.cli.errors import CommandError, UsageError
 from handloop.sim.configurations import CONFIGURATIONS, TASKS
-from handloop.sim.realistic_camera import CAMERAS
 from handloop.sim.series import SERIES1_METHODS, SERIES2_METHODS, grid
 from handloop.sim.styles import STYLES
 from handloop.sim.study import DRAWS_PER_REACHABLE, METHODS
@@ -74,6 +73,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _series_arguments(parser: argparse.ArgumentParser, methods: tuple[str, ...], default_out: str) -> None:
+    from handloop.sim.realistic_camera import CAMERAS  # OpenCV: only when this command's parser is built
+
     parser.add_argument("--methods", nargs="+", default=list(methods), choices=METHODS,
                         help=f"methods to reproduce with (default: {' '.join(methods)}; frameless is segmented_no_frames)")
     parser.add_argument("--perception", default="truth", choices=("truth", "camera"),

@@ -8,13 +8,25 @@ rejected; :mod:`locate` ties it together. Files: :mod:`camera` (camera model),
 :mod:`registry` (marker registry); :mod:`layout` decides where markers sit on each container kind.
 """
 
-from handloop.executive.perception.camera import CameraError, CameraModel
-from handloop.executive.perception.limits import TrustLimits
-from handloop.executive.perception.locate import PerceptionError, PerceptionSource, locate, not_located
-from handloop.executive.perception.registry import MarkerEntry, MarkerRegistry, RegistryError
-from handloop.executive.perception.trust import ContainerEstimate
+from __future__ import annotations
 
-__all__ = [
-    "CameraError", "CameraModel", "ContainerEstimate", "MarkerEntry", "MarkerRegistry", "PerceptionError",
-    "PerceptionSource", "RegistryError", "TrustLimits", "locate", "not_located",
-]
+import importlib
+from typing import Any
+
+# The package's names, loaded on first use: importing a light part of it (``layout``, which the
+# sim's configurations and the command line read) must not load OpenCV with ``camera``. The
+# function ``locate`` is imported from its module (``perception.locate``), whose name it shares.
+_EXPORTS = {
+    "CameraError": "camera", "CameraModel": "camera", "TrustLimits": "limits", "PerceptionError": "locate",
+    "PerceptionSource": "locate", "not_located": "locate", "MarkerEntry": "registry",
+    "MarkerRegistry": "registry", "RegistryError": "registry", "ContainerEstimate": "trust",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
