@@ -18,6 +18,8 @@ from typing import Protocol
 
 import numpy as np
 
+from handloop.executive.robot_model import PANDA
+
 
 class TrajectorySource(Protocol):
     """A joint motion that can be evaluated at any times (e.g. the planner's constant-jerk pieces)."""
@@ -141,9 +143,6 @@ command each state is about, so a step cannot mistake a previous command's statu
 
 NO_COMMAND: CommandId = 0
 
-GRIPPER_SPEED = 0.1
-"""m/s of finger width: how fast ``gripper_move`` moves by default (the Franka hand's top speed)."""
-
 
 class Action(enum.Enum):
     """State of the arm's or the gripper's current command."""
@@ -198,7 +197,7 @@ class Robot(Protocol):
         command is refused (nothing moves then).
         """
 
-    def gripper_move(self, width: float, speed: float = GRIPPER_SPEED) -> CommandId:
+    def gripper_move(self, width: float, speed: float = PANDA.gripper_speed) -> CommandId:
         """Open or close the fingers to ``width`` (m) without force control; returns the command id."""
 
     def gripper_grasp(self, width: float, force: float, epsilon: float = 0.01) -> CommandId:

@@ -52,6 +52,7 @@ class RobotModel:
     base_link: str  # stands on the table: its contact with the table is never a collision
     home: np.ndarray
     gripper_range: tuple[float, float]  # m: finger opening fully closed, fully open
+    gripper_speed: float  # m/s of finger opening: the hand's top speed (moves default to it)
     q_min: np.ndarray
     q_max: np.ndarray
     dq_max: np.ndarray
@@ -79,6 +80,8 @@ class RobotModel:
         lo, hi = self.gripper_range
         if not 0.0 <= lo < hi:
             raise RobotModelError(f"robot {self.name}: gripper_range must be 0 <= closed < open, got {self.gripper_range}")
+        if not self.gripper_speed > 0.0:
+            raise RobotModelError(f"robot {self.name}: gripper_speed must be > 0 m/s, got {self.gripper_speed}")
         if not self.reach > 0.0:
             raise RobotModelError(f"robot {self.name}: reach must be > 0, got {self.reach}")
 
@@ -115,6 +118,7 @@ PANDA = RobotModel(
     # towards it, and the sim starts there.
     home=np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]),
     gripper_range=(0.0, 0.08),  # both finger joints between 0 and their 0.04 m upper limit
+    gripper_speed=0.1,  # the Franka Hand's 50 mm/s per finger
     # Franka Emika, FCI documentation, "Robot and interface specifications"
     # (https://frankaemika.github.io/docs/control_parameters.html); the position limits are also
     # the example-robot-data URDF's.

@@ -8,9 +8,9 @@ planned duration::
     limit = WATCHDOG_FACTOR * planned + WATCHDOG_MARGIN_S     (1.5 x planned + 1 s)
 
 The planned duration of a trajectory is its own duration; that of a gripper action the time its
-fingers need to travel at :data:`~executive.robot.GRIPPER_SPEED` from the width they are at to
-the commanded width (a grasp closes towards zero until it meets the object, so the whole current
-opening counts). The margin covers what a healthy robot adds on top: the sim settles a
+fingers need to travel at the hand's top speed (``RobotModel.gripper_speed``) from the width they
+are at to the commanded width (a grasp closes towards zero until it meets the object, so the whole
+current opening counts). The margin covers what a healthy robot adds on top: the sim settles a
 trajectory's end for up to 0.5 s and needs 40 ms of still fingers to end a gripper command; a
 real arm adds its controller's and the network's latency (tens of milliseconds). Past the limit
 the step fails with "robot did not finish part X in T s" and stops the robot.
@@ -20,7 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from handloop.executive.robot import GRIPPER_SPEED, Action, CommandId, JointTrajectory, RobotStatus
+from handloop.executive.robot import Action, CommandId, JointTrajectory, RobotStatus
+from handloop.executive.robot_model import PANDA
 from handloop.executive.segment import GripperAction
 
 WATCHDOG_FACTOR = 1.5
@@ -30,17 +31,18 @@ WATCHDOG_MARGIN_S = 1.0
 """s the robot may take on top of ``WATCHDOG_FACTOR`` times a part's planned duration."""
 
 
-def planned_duration(part: JointTrajectory | GripperAction, gripper_width: float) -> float:
-    """How long ``part`` should take (s), with the fingers now ``gripper_width`` (m) apart."""
+def planned_duration(part: JointTrajectory | GripperAction, gripper_width: float, gripper_speed: float = PANDA.gripper_speed) -> float:
+    """How long ``part`` should take (s), with the fingers now ``gripper_width`` (m) apart and
+    moving at ``gripper_speed`` (m/s of opening)."""
     if isinstance(part, JointTrajectory):
         return part.duration
     target = 0.0 if part.kind == "grasp" else part.width
-    return abs(gripper_width - target) / GRIPPER_SPEED
+    return abs(gripper_width - target) / gripper_speed
 
 
-def time_limit(part: JointTrajectory | GripperAction, gripper_width: float) -> float:
+def time_limit(part: JointTrajectory | GripperAction, gripper_width: float, gripper_speed: float = PANDA.gripper_speed) -> float:
     """The watchdog's limit for ``part`` (s, from when it was sent)."""
-    return WATCHDOG_FACTOR * planned_duration(part, gripper_width) + WATCHDOG_MARGIN_S
+    return WATCHDOG_FACTOR * planned_duration(part, gripper_width, gripper_speed) + WATCHDOG_MARGIN_S
 
 
 @dataclass(frozen=True)

@@ -55,7 +55,7 @@ VELOCITY_LIMITS = PANDA.dq_max  # rad/s, the Panda's published joint velocity li
 BRAKE_ACCELERATION = np.array([7.5, 3.75, 5.0, 6.25, 7.5, 10.0, 10.0])  # rad/s^2, half the Panda's (fallback stop)
 GRIPPER_KP = 4000.0  # N/m of width error
 GRIPPER_MOVE_FORCE = panda.MAX_GRIPPER_FORCE
-GRIPPER_GRASP_SPEED = 0.1  # m/s of width, the Franka hand's top speed
+GRIPPER_GRASP_SPEED = PANDA.gripper_speed  # m/s of width: a grasp closes at the hand's top speed
 GRIPPER_STALL_SPEED = 0.003  # m/s: fingers this slow have stopped
 GRIPPER_STALL_STEPS = 40  # physics steps (40 ms) of stillness that end a gripper command
 STREAM_VELOCITY_FILTER = 0.2  # weight of the newest finite-difference velocity of streamed targets
@@ -417,7 +417,7 @@ class SimRobot:
             self._arm = Action.SUCCEEDED
 
     # --- gripper commands ----------------------------------------------------------------
-    def gripper_move(self, width: float, speed: float = 0.1) -> CommandId:
+    def gripper_move(self, width: float, speed: float = PANDA.gripper_speed) -> CommandId:
         self._gripper_mode = "move"
         self._gripper_goal = float(np.clip(width, 0.0, panda.MAX_WIDTH))
         self._gripper_speed = max(float(speed), 1e-3)

@@ -61,5 +61,7 @@ def test_a_robot_model_that_does_not_fit_together_is_refused():
         replace(PANDA, home=PANDA.home + np.array([3.0, 0, 0, 0, 0, 0, 0]))
     with pytest.raises(RobotModelError, match="gripper_range"):
         replace(PANDA, gripper_range=(0.05, 0.01))
+    with pytest.raises(RobotModelError, match="gripper_speed must be > 0"):
+        replace(PANDA, gripper_speed=0.0)
     with pytest.raises(RobotModelError, match="q_min must be 7 finite numbers"):
         replace(PANDA, q_min=np.zeros(6))

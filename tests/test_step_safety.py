@@ -146,6 +146,8 @@ def test_the_watchdog_limit_follows_the_planned_duration():
     assert time_limit(grasp, 0.08) == pytest.approx(WATCHDOG_FACTOR * 0.08 / 0.1 + WATCHDOG_MARGIN_S)
     opened = GripperAction("leave.release", "release", 0.08)
     assert time_limit(opened, 0.08) == pytest.approx(WATCHDOG_MARGIN_S)
+    # A slower hand (another robot model's gripper_speed) gets a longer limit for the same travel.
+    assert time_limit(grasp, 0.08, gripper_speed=0.05) == pytest.approx(WATCHDOG_FACTOR * 0.08 / 0.05 + WATCHDOG_MARGIN_S)
     assert np.isclose(LIMIT_S, 1.6)
 
 

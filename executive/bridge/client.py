@@ -28,7 +28,8 @@ import zenoh
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.bridge.latest import Latest
-from handloop.executive.robot import GRIPPER_SPEED, NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot import NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
+from handloop.executive.robot_model import PANDA
 
 HEARTBEAT_PERIOD = 0.05  # s
 STALE_AFTER = 0.1  # s: older robot state means the robot is lost
@@ -230,7 +231,7 @@ class ZenohRobot:
         self._arm_command = command
         return command
 
-    def gripper_move(self, width: float, speed: float = GRIPPER_SPEED) -> CommandId:
+    def gripper_move(self, width: float, speed: float = PANDA.gripper_speed) -> CommandId:
         command, wire = self._new_command()
         self._request("gripper_move", m.GripperMove(version=m.VERSION, command=wire, width=float(width), speed=float(speed)))
         self._gripper_command = command
