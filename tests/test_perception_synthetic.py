@@ -274,3 +274,21 @@ def test_all_markers_of_a_frame_refine_at_once_as_each_alone():
         assert a is not None and b is not None
         assert np.abs(a - b).max() < 1e-9
     assert refine_all(fine, []) == []
+
+
+def test_the_detector_refines_in_the_part_of_the_image_around_the_markers_to_the_same_corners():
+    # MarkerDetector converts only the box around the markers to float; refine_all with that
+    # part and its origin must sample exactly what it samples in the whole image.
+    scene = _scene()
+    cam, _ = _setup(scene)
+    img = synthetic_image(scene, cam, blur_px=0.7, noise=2.0, seed=5)
+    contour = MarkerDetector("contour").detect(img)
+    whole = refine_all(img.astype(np.float32), [d.corners for d in contour])
+    edge = {d.id: d for d in MarkerDetector().detect(img)}
+    assert len(edge) == len(contour) >= 4
+    for d, w in zip(contour, whole):
+        assert w is not None and edge[d.id].edge_refined
+        assert np.array_equal(edge[d.id].corners, w)
+    x0, y0 = 100, 60
+    part = refine_all(img[y0:, x0:].astype(np.float32), [d.corners for d in contour], origin=(x0, y0))
+    assert all(np.array_equal(p, w) for p, w in zip(part, whole))

@@ -63,12 +63,33 @@ class MarkerDetector:
         if ids is None:
             return []
         found = [Detection(int(i), np.asarray(c, float).reshape(4, 2)) for i, c in zip(ids.ravel(), corners)]
-        if self.refinement != "edge":
+        if self.refinement != "edge" or not found:
             return found
-        fine = gray.astype(np.float32)  # interpolate intensities without 8-bit rounding
-        refined = refine_all(fine, [det.corners for det in found])
+        corners = [det.corners for det in found]
+        x0, y0, x1, y1 = _around(corners, gray.shape)
+        # Interpolate intensities without 8-bit rounding, in the part of the image the markers'
+        # edge profiles can reach (a tenth to a third of a frame here): converting the whole
+        # frame cost as much as refining.
+        fine = gray[y0:y1, x0:x1].astype(np.float32)
+        refined = refine_all(fine, corners, origin=(x0, y0))
         # An edge that cannot be fitted (a finger over it, glare) keeps the contour corners.
         return [det if c is None else Detection(det.id, c, edge_refined=True) for det, c in zip(found, refined)]
+
+
+def _around(corners: list[np.ndarray], shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    """The pixel box (x0, y0, x1, y1) that holds every sample the edge refinement can take.
+
+    Profiles reach a tenth of a marker's side (0.6 of its six modules) plus half a pixel past
+    its contour corners, and the second pass starts from corners moved by at most
+    max(2 px, a tenth of the side) (:mod:`edges`); a quarter of the side plus 4 px covers that
+    and the interpolation's neighbours. Where the box meets the image's border it is the border.
+    """
+    P = np.vstack(corners)
+    side = max(float(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1).max()) for c in corners)
+    pad = 0.25 * side + 4.0
+    (x0, y0), (x1, y1) = np.floor(P.min(axis=0) - pad), np.ceil(P.max(axis=0) + pad) + 1
+    h, w = shape[:2]
+    return max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:

@@ -33,7 +33,8 @@ _NEXT = np.array([1, 2, 3, 0])  # edge i runs from corner i to corner i + 1
 _PREV = np.array([3, 0, 1, 2])  # corner i is where edge i - 1 meets edge i
 
 
-def refine_corners(gray: np.ndarray, corners: np.ndarray, modules: int = 6, passes: int = 2) -> np.ndarray | None:
+def refine_corners(gray: np.ndarray, corners: np.ndarray, modules: int = 6, passes: int = 2,
+                   origin: tuple[int, int] = (0, 0)) -> np.ndarray | None:
     """Corners (4, 2) of a detected marker refined on its edges, or None where an edge is unclear.
 
     ``gray`` is a float32 image; ``corners`` the detector's estimate in ArUco order; ``modules``
@@ -41,11 +42,15 @@ def refine_corners(gray: np.ndarray, corners: np.ndarray, modules: int = 6, pass
     into the black border and out into the white surround, so the code bits and neighbouring
     objects stay out of view. The second pass centres the profiles on the edges the first found,
     so both ends of each profile sit on the plateaus that set the dark and light levels.
+    ``gray`` may be a part of the image whose first pixel is the image's ``origin`` (x, y):
+    corners stay in image pixels, and the samples are the same as in the whole image (as long as
+    the part holds them all).
     """
-    return refine_all(gray, [corners], modules, passes)[0]
+    return refine_all(gray, [corners], modules, passes, origin)[0]
 
 
-def refine_all(gray: np.ndarray, corners: Sequence[np.ndarray], modules: int = 6, passes: int = 2) -> list[np.ndarray | None]:
+def refine_all(gray: np.ndarray, corners: Sequence[np.ndarray], modules: int = 6, passes: int = 2,
+               origin: tuple[int, int] = (0, 0)) -> list[np.ndarray | None]:
     """:func:`refine_corners` for every marker of one image, all markers in each pass at once."""
     if not len(corners):
         return []
@@ -58,7 +63,7 @@ def refine_all(gray: np.ndarray, corners: Sequence[np.ndarray], modules: int = 6
         idx = np.flatnonzero(ok)
         if not len(idx):
             break
-        refined, good = _refine_once(gray, c[idx], modules, shift=CONTOUR_SHRINK if k == 0 else 0.0)
+        refined, good = _refine_once(gray, c[idx], modules, CONTOUR_SHRINK if k == 0 else 0.0, origin)
         c[idx] = refined
         ok[idx] = good
     side = np.sqrt(((c0 - c0[:, _NEXT]) ** 2).sum(axis=2)).mean(axis=1)
@@ -68,7 +73,8 @@ def refine_all(gray: np.ndarray, corners: Sequence[np.ndarray], modules: int = 6
     return [c[i] if ok[i] else None for i in range(len(c0))]
 
 
-def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0.0,
+                 origin: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray]:
     """One pass over markers ``c`` (M, 4, 2): sample every edge's profiles, fit lines, intersect
     neighbours. Returns the new corners and which markers gave them (the rest are garbage)."""
     m = len(c)
@@ -95,8 +101,11 @@ def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0
     # Sample points base + offset * normal, (M, 4, S, K) for x and for y, as remap's float32 maps.
     mx, my = (base[..., i, None] + offsets[:, None, None, :] * n[:, :, None, None, i] for i in (0, 1))
     shape = (-1, offsets.shape[1])
-    prof = cv2.remap(gray, mx.reshape(shape).astype(np.float32), my.reshape(shape).astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_REPLICATE)
+    # Into the part's pixels after rounding to float32 (exact for a whole-pixel shift): the same
+    # sample positions as in the whole image.
+    x0, y0 = np.float32(origin[0]), np.float32(origin[1])
+    prof = cv2.remap(gray, mx.reshape(shape).astype(np.float32) - x0, my.reshape(shape).astype(np.float32) - y0,
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     prof = prof.reshape(m, 4, len(j), offsets.shape[1]).astype(float)
     # Dark and light levels: each edge's median over its profiles' first and last three samples.
     ends = np.stack([np.arange(3)[None, :].repeat(m, 0), n_off[:, None] - 3 + np.arange(3)[None, :]])  # (2, M, 3)
