@@ -67,6 +67,8 @@ class IppeBranch:
 
 
 def _stack(views: list[MarkerView]) -> tuple[np.ndarray, np.ndarray]:
+    if len(views) == 1:  # each marker alone, for every marker of every frame: no copies
+        return views[0].points, views[0].pixels
     return np.vstack([v.points for v in views]), np.vstack([v.pixels for v in views])
 
 
@@ -96,16 +98,20 @@ def planar_fit(views: list[MarkerView], camera: CameraModel, start: Pose2, sigma
     obs = camera.normalize(px)
     f = camera.focal
     T_cw = camera.T_camera_world
-    R_cw, t_cw = T_cw[:3, :3], T_cw[:3, 3]
+    R_cw = T_cw[:3, :3]
+    # What does not change with the pose, once per fit: the corners' height term in the camera
+    # frame, and the matrices that turn the corners' rotated (x, y) into camera coordinates and
+    # into their derivative with respect to yaw.
+    fixed = (Q[:, 2:3] * R_cw[:, 2] + T_cw[:3, 3], R_cw[:, :2].T.copy(), np.array([R_cw[:, 1], -R_cw[:, 0]]), Q[:, :2])
     p = np.array(start, float)
     for _ in range(iterations):
-        r, J = _residuals(p, Q, obs, R_cw, t_cw, f)
+        r, J = _residuals(p, obs, f, R_cw, *fixed)
         # Gauss-Newton by its normal equations: a 3x3 solve (J has full rank for two or more corners).
-        step = np.linalg.solve(J.T @ J, -(J.T @ r))
+        step = _solve3(J.T @ J, -(J.T @ r))
         p += step
         if math.hypot(step[0], step[1]) < 1e-8 and abs(step[2]) < 1e-8:
             break
-    r, J = _residuals(p, Q, obs, R_cw, t_cw, f)
+    r, J = _residuals(p, obs, f, R_cw, *fixed)
     n = r.size
     ss = float(r @ r)
     rms = float(np.sqrt(ss / n))
@@ -113,6 +119,23 @@ def planar_fit(views: list[MarkerView], camera: CameraModel, start: Pose2, sigma
     cov = s**2 * _inverse(J.T @ J)
     p[2] = float(np.arctan2(np.sin(p[2]), np.cos(p[2])))
     return PlanarFit((float(p[0]), float(p[1]), float(p[2])), cov, r.reshape(-1, 2), rms)
+
+
+def _solve3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A x = b`` for a 3x3 ``A`` by Cramer's rule in plain floats: each fit solves a few of
+    them, and numpy's general solver costs ten times more in its checks than in the arithmetic.
+    A singular system goes to numpy's, which says so."""
+    (a, b_, c), (d, e, f), (g_, h, i) = A.tolist()
+    x, y, z = b.tolist()
+    m1, m2, m3 = e * i - f * h, d * i - f * g_, d * h - e * g_
+    det = a * m1 - b_ * m2 + c * m3
+    if det == 0.0 or not math.isfinite(det):
+        return np.linalg.solve(A, b)
+    return np.array([
+        (x * m1 - b_ * (y * i - f * z) + c * (y * h - e * z)) / det,
+        (a * (y * i - f * z) - x * m2 + c * (d * z - y * g_)) / det,
+        (a * (e * z - y * h) - b_ * (d * z - y * g_) + x * m3) / det,
+    ])
 
 
 def _inverse(A: np.ndarray) -> np.ndarray:
@@ -123,23 +146,26 @@ def _inverse(A: np.ndarray) -> np.ndarray:
         return np.linalg.pinv(A)
 
 
-def _residuals(p: np.ndarray, Q: np.ndarray, obs: np.ndarray, R_cw: np.ndarray, t_cw: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel residuals (2N,) of corners Q (container frame) at planar pose p, and d r / d p (2N, 3)."""
-    x, y, yaw = p
-    c, s = np.cos(yaw), np.sin(yaw)
-    rx = c * Q[:, 0] - s * Q[:, 1]
-    ry = s * Q[:, 0] + c * Q[:, 1]
-    Pc = (x + rx)[:, None] * R_cw[:, 0] + (y + ry)[:, None] * R_cw[:, 1] + Q[:, 2:3] * R_cw[:, 2] + t_cw
-    z = Pc[:, 2]
-    uv = Pc[:, :2] / z[:, None]
+def _residuals(p: np.ndarray, obs: np.ndarray, f: float, R_cw: np.ndarray, height: np.ndarray, to_camera: np.ndarray,
+               turn: np.ndarray, Qxy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel residuals (2N,) of the corners at planar pose p, and d r / d p (2N, 3).
+
+    The corners' container-frame (x, y) are ``Qxy``; ``height`` is their height's part of the
+    camera-frame point (with the camera's translation), ``to_camera`` the world x and y axes in the
+    camera frame (2, 3), ``turn`` the same for a corner's turning direction (-y, x) (2, 3).
+    """
+    x, y, yaw = p.tolist()
+    c, s = math.cos(yaw), math.sin(yaw)
+    rxy = Qxy @ np.array([[c, s], [-s, c]])  # the corners turned by yaw, (N, 2)
+    Pc = (rxy + (x, y)) @ to_camera + height
+    z = Pc[:, 2:3]
+    uv = Pc[:, :2] / z
     r = (f * (uv - obs)).ravel()
-    # d Pc / d (x, y, yaw): the world x and y axes in the camera frame, and the corner's
-    # turning direction (-ry, rx, 0) in the camera frame.
-    dPc = np.empty((len(Q), 3, 3))  # corner, camera axis, parameter
-    dPc[:, :, 0] = R_cw[:, 0]
-    dPc[:, :, 1] = R_cw[:, 1]
-    dPc[:, :, 2] = rx[:, None] * R_cw[:, 1] - ry[:, None] * R_cw[:, 0]
-    J = (f / z)[:, None, None] * (dPc[:, :2, :] - uv[:, :, None] * dPc[:, 2:3, :])
+    # d Pc / d (x, y, yaw) per corner: the world x and y axes, and the corner's turning direction.
+    dPc = np.empty((len(Qxy), 3, 3))  # corner, camera axis, parameter
+    dPc[:, :, :2] = R_cw[:, :2]
+    dPc[:, :, 2] = rxy @ turn
+    J = (f / z)[:, :, None] * (dPc[:, :2, :] - uv[:, :, None] * dPc[:, 2:3, :])
     return r, J.reshape(-1, 3)
 
 
