@@ -42,7 +42,7 @@ def figures(scene_frames: SceneFrames, tasks: list[str] | tuple[str, ...], confi
     """The benchmark's figures: ArUco frame time (a speed target, reported), position and yaw error (median, max), containers located."""
     limits = TrustLimits()
     detector = MarkerDetector()
-    times, dpos, dyaw = [], [], []
+    times, cpu, dpos, dyaw = [], [], [], []
     located = total = 0
     for task in tasks:
         for k in configs:
@@ -52,9 +52,10 @@ def figures(scene_frames: SceneFrames, tasks: list[str] | tuple[str, ...], confi
             if (camera.width, camera.height) != (640, 480):
                 raise PerceptionError(f"the bench times 640x480 frames; {task} configuration {k} has a {camera.width}x{camera.height} camera")
             for _ in range(repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 verdicts = judge_image(frame, camera, registry, detector, limits)
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
             for v in verdicts:
                 total += 1
                 e = fuse([v], limits)
@@ -64,7 +65,7 @@ def figures(scene_frames: SceneFrames, tasks: list[str] | tuple[str, ...], confi
                 p, y = planar_error(e.pose, scene.container(v.container).pose)
                 dpos.append(p)
                 dyaw.append(y)
-    ms = np.array(times) * 1000
+    ms, cpu_ms = np.array(times) * 1000, np.array(cpu) * 1000
     mm = np.array(dpos or [np.inf]) * 1000
     deg = np.array(dyaw or [np.inf])
 
@@ -74,6 +75,9 @@ def figures(scene_frames: SceneFrames, tasks: list[str] | tuple[str, ...], confi
 
     return [
         figure("aruco frame time, 640x480 (detection + pose), median", np.median(ms), "ms", np.std(ms), FRAME_TIME_TARGET_MS),
+        # The process's CPU time for the same calls: on a loaded machine the wall clock also
+        # counts the waits for a core (OpenCV's threads included, as they share the work).
+        figure("aruco frame CPU time, 640x480 (detection + pose), median", np.median(cpu_ms), "ms", np.std(cpu_ms), FRAME_TIME_TARGET_MS),
         figure("position error, median", np.median(mm), "mm", np.std(mm), POSITION_TARGET_M * 1000),
         figure("position error, max", np.max(mm), "mm", np.std(mm), POSITION_TARGET_M * 1000),
         figure("yaw error, median", np.median(deg), "deg", np.std(deg), YAW_TARGET_DEG),
