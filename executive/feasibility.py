@@ -23,7 +23,7 @@ import numpy as np
 
 from handloop.executive import causes
 from handloop.executive.motion.allowed import allowed_contacts
-from handloop.executive.motion.collision import PlanningScene
+from handloop.executive.motion.collision import Lid
 from handloop.executive.motion.planner import PlanningError, TrajectoryPlanner
 from handloop.executive.rules import Roles
 from handloop.executive.scene import ContainerSpec
@@ -31,7 +31,6 @@ from handloop.executive.segment import CartesianPath, Frames, GripperAction, NoS
 from handloop.executive.world import WorldState
 
 LID_STEPS = {"pre_source": "source", "post_source": "source", "pre_sink": "sink", "post_sink": "sink"}
-LID_SEARCH = np.radians(np.arange(0.0, 180.5, 0.5))  # lid angles tried when placing a let-go lid
 
 
 @dataclass
@@ -117,7 +116,6 @@ def check_task(steps: list[str], world: WorldState, segments: SegmentProvider, p
     frames = Frames(_pose(world, roles.source), _pose(world, roles.sink))
     q = np.asarray(world.robot.q, float).copy()
     scene = planning_scene(world)
-    lids = {cid: c.lid_angle for cid, c in world.containers.items() if c.lid_angle is not None}
     out = Feasibility()
     for step in steps:
         t = time.perf_counter()
@@ -131,9 +129,8 @@ def check_task(steps: list[str], world: WorldState, segments: SegmentProvider, p
         q, scene = plan.q_end, plan.scene
         cid = getattr(roles, LID_STEPS.get(step, ""), None) if step in LID_STEPS else None
         c = world.containers.get(cid) if cid else None
-        if c is not None and c.spec.has_lid:
-            lids[c.id] = lid_let_go(c.spec, c.T_world, _release_tcp(parts, planner.panda.fk(q)))
-            scene = with_lid(scene, world, c.id, lids[c.id])
+        if c is not None and c.spec.has_lid:  # where the hand let the handle go (as the planner had it, if it knew)
+            scene = scene.with_lid(c.id, lid_let_go(c.spec, c.T_world, _release_tcp(parts, planner.panda.fk(q))))
     out.ms = (time.perf_counter() - t0) * 1e3
     return out
 
@@ -154,15 +151,4 @@ def _release_tcp(parts: list, fallback: np.ndarray) -> np.ndarray:
 
 def lid_let_go(c: ContainerSpec, T_world_container: np.ndarray, T_world_tcp: np.ndarray) -> float:
     """The lid angle (rad) of box ``c`` standing at ``T_world_container`` whose handle is nearest the TCP that let it go."""
-    handle = next(p for p in c.lid_parts() if p.name.endswith("/handle"))
-    T = T_world_container @ c.T_hinge
-    d = [np.linalg.norm((T @ c.T_hinge_lid(a) @ handle.T)[:3, 3] - T_world_tcp[:3, 3]) for a in LID_SEARCH]
-    return float(LID_SEARCH[int(np.argmin(d))])
-
-
-def with_lid(scene: PlanningScene, world: WorldState, cid: str, angle: float) -> PlanningScene:
-    """``scene`` with container ``cid``'s lid and handle at ``angle``, on the container where it was observed."""
-    prefix = f"{cid}/"
-    mine = [p for p in world.scene.lid_parts_world({cid: angle}, world.container_poses()) if p.name.startswith(prefix)]
-    names = {p.name for p in mine}
-    return PlanningScene([o for o in scene.obstacles if o.name not in names] + mine, scene.held, scene.finger_opening)
+    return Lid(c, T_world_container).let_go(T_world_tcp[:3, 3])

@@ -18,7 +18,7 @@ from handloop.executive.robot_model import PANDA
 from handloop.executive.motion.planner import TrajectoryPlanner, PlanningError
 from handloop.executive.robot import JointTrajectory
 from handloop.executive.scene import BoxPart
-from handloop.executive.segment import GripperAction
+from handloop.executive.segment import CartesianPath, GripperAction
 
 
 @pytest.fixture(scope="module")
@@ -93,3 +93,74 @@ def test_bench_prints_its_figures_as_json(capsys):
         assert set(f) == {"name", "value", "unit", "spread", "target", "met"}
     task_fig = next(f for f in figs if f["name"] == "task_plan_ms")
     assert task_fig["target"] == bench.TASK_TARGET_MS and isinstance(task_fig["met"], bool)
+
+
+def _lid_rule(parts) -> list:
+    """A pre_source rule in the shape of a box's: the way to a "handle" (approach), the grasp, the
+    lid's "arc" (10 cm to the side, in 1 s), the release."""
+    way = parts["approach"][0]
+    T0 = way.T[-1]
+    s = np.linspace(0.0, 1.0, 101)
+    s = 10 * s**3 - 15 * s**4 + 6 * s**5
+    arc = np.array([g.transform(T0[:3, :3], T0[:3, 3] + [0.0, 0.10 * u, 0.0]) for u in s])
+    return [CartesianPath("pre_source.1", way.t, way.T), GripperAction("pre_source.2", "grasp", 0.02),
+            CartesianPath("pre_source.3", np.linspace(0.0, 1.0, 101), arc), GripperAction("pre_source.4", "release", 0.08)]
+
+
+class _Recorder:
+    """A repair that records what it was asked to repair and repairs nothing."""
+
+    def __init__(self) -> None:
+        self.asked: list[tuple[str, object]] = []
+
+    def repair(self, planner, step, part, q, scene, allowed, ms, dev, counts, why, accept=None):
+        self.asked.append((part.name, accept))
+        return None
+
+
+def test_a_lid_arc_is_never_repaired_and_the_way_to_its_handle_must_end_where_it_can_be_followed(task):
+    scene, parts = task
+    rule = _lid_rule(parts)
+    ps = PlanningScene.from_scene(scene)
+    ps.obstacles = [o for o in ps.obstacles if o.role == "table"]  # the arc leaves the crate sideways
+    arc_end = rule[2].T[-1][:3, 3]
+    ps.obstacles.append(BoxPart("wall/x", (0.02, 0.02, 0.02), g.transform(p=arc_end + [0, 0.04, 0]), "wall"))
+    recorder = _Recorder()
+    planner = TrajectoryPlanner(clearance=synth.CLEARANCE, repair=recorder)
+    allowed = allowed_contacts("pre_source", synth.SOURCE, synth.SINK, synth.BLOCK)
+    with pytest.raises(PlanningError) as e:
+        planner.plan("pre_source", rule, PANDA.home, ps, allowed)
+    # The arc (the lid's own motion while the hand holds its handle) is refused, not repaired: a
+    # join there would drag the handle off its circle (the study's tracking-error stops).
+    assert e.value.part == "pre_source.3" and e.value.kind == "collision"
+    assert [name for name, _ in recorder.asked] == ["pre_source.1"]
+    accept = recorder.asked[0][1]
+    q_end = planner.plan("pre_source", rule[:1], PANDA.home, ps, allowed).q_end
+    assert callable(accept) and accept(q_end) is False  # no posture at the handle gets past the wall
+    # Without the wall the arc is followed from where the way to the handle ends: no repair asked.
+    ps.obstacles.pop()
+    recorder.asked.clear()
+    plan = planner.plan("pre_source", rule, PANDA.home, ps, allowed)
+    assert recorder.asked == [] and len(plan.trajectories) == 2
+
+
+def test_a_lid_swung_by_its_handle_stands_in_the_planning_scene_where_the_hand_let_it_go(planner):
+    # After a pre_ rule's release the rule's last path (the retreat from the handle) was planned
+    # against the lid where it stood when the rule started (closed), not where the hand left it.
+    from handloop.sim.configurations import scene_for
+
+    ps = PlanningScene.from_scene(scene_for("box_to_box", 1))
+    handle = ps.obstacle("source/handle").T
+    down = np.diag([1.0, -1.0, -1.0])  # TCP z (the approach) pointing down
+    q = planner.ik.solve_pose(g.transform(down, handle[:3, 3]), PANDA.home)
+    held = planner._gripper("pre_source", GripperAction("pre_source.2", "grasp", 0.01), q, ps)
+    assert held.handle == "source" and held.held is None and held.finger_opening == 0.01
+    lid = held.lids["source"]
+    opened = lid.parts(np.radians(95.0))
+    at = next(p for p in opened if p.role == "handle").T
+    q2 = planner.ik.solve_pose(g.transform(down, at[:3, 3]), q)
+    after = planner._gripper("pre_source", GripperAction("pre_source.4", "release", 0.08), q2, held)
+    assert after.handle is None and after.finger_opening == 0.08
+    plate = next(p for p in opened if p.role == "lid")
+    assert np.allclose(after.obstacle("source/lid").T, plate.T, atol=0.01)  # within the 0.5 deg search step
+    assert not np.allclose(ps.obstacle("source/lid").T, plate.T, atol=0.01)

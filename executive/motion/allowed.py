@@ -31,6 +31,10 @@ class AllowedContacts:
     def __or__(self, other: "AllowedContacts") -> "AllowedContacts":
         return AllowedContacts(self.pairs | other.pairs)
 
+    def without(self, obstacles: set[str] | frozenset[str]) -> "AllowedContacts":
+        """These contacts except any with one of ``obstacles``."""
+        return AllowedContacts(frozenset(p for p in self.pairs if p[1] not in obstacles))
+
     def describe(self) -> str:
         return ", ".join(f"{a}~{b}" for a, b in sorted(self.pairs)) or "none"
 

@@ -48,7 +48,7 @@ from handloop.executive.motion import bounds
 from handloop.executive.motion.allowed import GRIPPER, HELD, AllowedContacts
 from handloop.executive.motion.kinematics import ArmKinematics, resolve_package_uri
 from handloop.executive.motion.piecewise import JerkPieces
-from handloop.executive.scene import BoxPart, Scene
+from handloop.executive.scene import BoxPart, ContainerSpec, Scene
 
 MAX_CUTS = 16  # most pieces one step of the interval splitting cuts a piece into
 FULLY_OPEN = float("inf")
@@ -65,13 +65,44 @@ class HeldObject:
     T_tcp_object: np.ndarray
 
 
+LID_SEARCH = np.radians(np.arange(0.0, 180.5, 0.5))  # lid angles tried when placing a let-go lid
+
+
+@dataclass(frozen=True)
+class Lid:
+    """A box's hinged lid as the planner models it: the box ``spec`` standing at ``T_world``."""
+
+    spec: ContainerSpec
+    T_world: np.ndarray
+
+    def parts(self, angle: float) -> list[BoxPart]:
+        """Lid plate and handle in the world at lid ``angle`` (rad, 0 = closed)."""
+        T = self.T_world @ self.spec.T_hinge @ self.spec.T_hinge_lid(angle)
+        return [BoxPart(p.name, p.half, T @ p.T, p.role) for p in self.spec.lid_parts()]
+
+    def let_go(self, p_tcp: np.ndarray) -> float:
+        """The lid angle whose handle is nearest TCP position ``p_tcp``: where a lid stands when
+        the hand that swung it by its handle lets go there."""
+        handle = next(p for p in self.spec.lid_parts() if p.role == "handle")
+        T = self.T_world @ self.spec.T_hinge
+        d = [np.linalg.norm((T @ self.spec.T_hinge_lid(a) @ handle.T)[:3, 3] - p_tcp) for a in LID_SEARCH]
+        return float(LID_SEARCH[int(np.argmin(d))])
+
+
 @dataclass
 class PlanningScene:
-    """What the planner checks against: obstacle boxes in the world, the held object, fingers."""
+    """What the planner checks against: obstacle boxes in the world, the held object, fingers.
+
+    ``lids``: the hinged lids among the obstacles, by container id, so that a lid swung by its
+    handle can be put where the hand lets it go (:meth:`with_lid`); ``handle``: the container
+    whose lid's handle the gripper holds (between a grasp of the handle and its release).
+    """
 
     obstacles: list[BoxPart]
     held: HeldObject | None = None
     finger_opening: float = FULLY_OPEN
+    lids: dict[str, Lid] = field(default_factory=dict)
+    handle: str | None = None
 
     @classmethod
     def from_scene(
@@ -102,7 +133,8 @@ class PlanningScene:
                 c = scene.container(b.inside)
                 T = at[c.id] @ b.T_container(c)
             obstacles.append(BoxPart(b.id, tuple(0.5 * s for s in b.size), np.asarray(T, float), "block"))
-        return cls(obstacles, held, finger_opening)
+        lids = {c.id: Lid(c, at[c.id]) for c in scene.containers if c.has_lid}
+        return cls(obstacles, held, finger_opening, lids)
 
     def obstacle(self, name: str) -> BoxPart:
         for o in self.obstacles:
@@ -120,12 +152,26 @@ class PlanningScene:
         return replace(self, obstacles=[o for o in self.obstacles if o.name != block], held=held, finger_opening=width)
 
     def release(self, T_world_tcp: np.ndarray, width: float) -> "PlanningScene":
-        """The scene after opening: the held object (if any) stays where the TCP put it."""
+        """The scene after opening: the held object (if any) stays where the TCP put it, a lid
+        swung by its handle stands where the TCP let the handle go."""
         obstacles = list(self.obstacles)
         if self.held is not None:
             h = self.held
             obstacles.append(BoxPart(h.id, h.half, T_world_tcp @ h.T_tcp_object, "block"))
-        return replace(self, obstacles=obstacles, held=None, finger_opening=width)
+        out = replace(self, obstacles=obstacles, held=None, finger_opening=width, handle=None)
+        if self.handle is not None and self.handle in self.lids:
+            out = out.with_lid(self.handle, self.lids[self.handle].let_go(T_world_tcp[:3, 3]))
+        return out
+
+    def grasp_handle(self, container: str, width: float) -> "PlanningScene":
+        """The scene after closing on ``container``'s lid handle: the lid now moves with the hand."""
+        return replace(self, handle=container, finger_opening=width)
+
+    def with_lid(self, container: str, angle: float) -> "PlanningScene":
+        """The scene with ``container``'s lid and handle at ``angle`` (rad, 0 = closed)."""
+        mine = self.lids[container].parts(angle)
+        names = {p.name for p in mine}
+        return replace(self, obstacles=[o for o in self.obstacles if o.name not in names] + mine)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ if TYPE_CHECKING:
 FailureKind = Literal["unreachable", "collision", "limits"]
 STAGES = ("waypoints", "ik", "timing", "collision")
 GRASP_REACH = 0.05  # m: a grasp holds the nearest block whose centre is this close to the TCP
+_NONE = care.Contacts()
 
 
 class PlanningError(Exception):
@@ -145,10 +146,22 @@ class TrajectoryPlanner:
                 continue
             if not isinstance(part, CartesianPath):
                 raise TypeError(f"{step}: part {part!r} is neither a CartesianPath nor a GripperAction")
+            arc = _arc_after(parts, i, contacts)
+            followed = (lambda q_end, arc=arc, scene=scene: self._arc_error(step, parts, arc, q_end, scene, allowed) is None
+                        ) if arc is not None else None
             try:
                 done = self._path(step, part, q, scene, allowed, ms, dev, counts, contacts.get(i))
+                if done is not None and arc is not None:
+                    # The lid's arc after the grasp is dictated by its hinge and never repaired, so
+                    # the way to the handle must end in a posture the arc can be followed from.
+                    arc_error = self._arc_error(step, parts, arc, done[1], scene, allowed)
+                    if arc_error is not None:
+                        raise arc_error
             except PlanningError as e:
-                fixed = self.repair.repair(self, step, part, q, scene, allowed, ms, dev, counts, e.kind) if self.repair else None
+                if contacts.get(i, _NONE).lid or self.repair is None:
+                    raise  # a path holding a lid's handle follows the lid's arc: nothing to repair
+                why = e.kind if e.part == part.name else f"{e.part} {e.kind} from where it ended"
+                fixed = self.repair.repair(self, step, part, q, scene, allowed, ms, dev, counts, why, accept=followed)
                 if fixed is None:
                     raise
                 items += fixed.trajectories
@@ -200,18 +213,36 @@ class TrajectoryPlanner:
         dev.append((self.panda, part, ikp.t, timed, world.rho))
         return traj, timed.motion.end[0].copy()
 
+    def _arc_error(self, step: str, parts: list[Part], arc: int, q: np.ndarray, scene: PlanningScene,
+                   allowed: AllowedContacts) -> "PlanningError | None":
+        """Why lid path ``parts[arc]`` cannot be followed after the gripper actions before it from
+        joint state ``q`` (None when it can)."""
+        k = arc - 1
+        while k > 0 and isinstance(parts[k - 1], GripperAction):
+            k -= 1
+        for action in parts[k:arc]:
+            scene = self._gripper(step, action, q, scene)
+        try:
+            self._path(step, parts[arc], q, scene, allowed, {s: 0.0 for s in STAGES + tuple("cpu/" + s for s in STAGES)},
+                       [], dict.fromkeys(("waypoints", "samples", "ruckig_calls"), 0), care.Contacts(lid=True))
+        except PlanningError as e:
+            return e
+        return None
+
     # --- gripper --------------------------------------------------------------------------
     def _gripper(self, step: str, action: GripperAction, q: np.ndarray, scene: PlanningScene) -> PlanningScene:
         T_tcp = self.panda.fk(q)
-        if action.kind == "grasp":
-            blocks = scene.blocks()
-            if not blocks:
+        if action.kind == "grasp":  # on the nearest block, or a lid's handle (the lid then moves with the hand)
+            graspable = scene.blocks() + [o for o in scene.obstacles if o.role == "handle"]
+            if not graspable:
                 return scene
-            d = [np.linalg.norm(b.T[:3, 3] - T_tcp[:3, 3]) for b in blocks]
+            d = [np.linalg.norm(b.T[:3, 3] - T_tcp[:3, 3]) for b in graspable]
             k = int(np.argmin(d))
             if d[k] > GRASP_REACH:
                 return scene  # closing on nothing: the grasp's own check will fail on the robot
-            return scene.grasp(blocks[k].name, T_tcp, action.width)
+            if graspable[k].role == "handle":
+                return scene.grasp_handle(graspable[k].name.split("/", 1)[0], action.width)
+            return scene.grasp(graspable[k].name, T_tcp, action.width)
         return scene.release(T_tcp, action.width)
 
     # --- errors -------------------------------------------------------------------------
@@ -227,6 +258,16 @@ class TrajectoryPlanner:
         reason = (f"collision between {hit.body} and {hit.obstacle} {what} "
                   f"({gap}, {self.collision.clearance * 1e3:.0f} mm required)")
         return self._error(step, part, "collision", hit.sample, t_wp, ikp.T_target[hit.sample], reason, (hit.body, hit.obstacle))
+
+
+def _arc_after(parts: list[Part], i: int, contacts: dict[int, care.Contacts]) -> int | None:
+    """The index of the lid path that path ``parts[i]`` leads to through a grasp (None if none)."""
+    j = i + 1
+    while j < len(parts) and isinstance(parts[j], GripperAction):
+        j += 1
+    if j == i + 1 or j >= len(parts) or not contacts.get(i, _NONE).end:
+        return None
+    return j if contacts.get(j, _NONE).lid and not contacts.get(i, _NONE).lid else None
 
 
 def _path_sample(part: CartesianPath, t_wp: np.ndarray, i: int) -> int:

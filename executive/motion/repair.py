@@ -17,6 +17,7 @@ all of them pass, and the plan says what was changed.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -80,8 +81,14 @@ class JoinRepair:
         self._samplers: dict[int, JointSampler] = {}  # per planner (its arm, limits and clearance)
 
     def repair(self, planner, step: str, part: CartesianPath, q: np.ndarray, scene: PlanningScene, allowed,
-               ms: dict, dev: list, counts: dict, why: str) -> Repaired | None:
-        """The repaired plan of ``part`` from joint state ``q``, or None when no candidate passes."""
+               ms: dict, dev: list, counts: dict, why: str,
+               accept: Callable[[np.ndarray], bool] | None = None) -> Repaired | None:
+        """The repaired plan of ``part`` from joint state ``q``, or None when no candidate passes.
+
+        ``accept``: whether the joint state a candidate ends in will do for what follows (the way
+        to a lid's handle must end in a posture from which the lid's arc can be followed); a
+        candidate it refuses is not taken.
+        """
         from handloop.executive.motion.planner import PlanningError
 
         span = free_span(part, scene)
@@ -89,6 +96,9 @@ class JoinRepair:
             return None
         h, j = span
         kept = part.T if part.taught is None else part.taught
+        # The join is free space: it may touch a handle it starts or ends at, never a lid's plate
+        # (which a lid rule's own paths may brush: the hand swings the lid).
+        join_allowed = allowed.without({o.name for o in scene.obstacles if o.role == "lid"})
         tail = CartesianPath(part.name, part.t[j:] - part.t[j], kept[j:])
         sampled = [SAMPLED_TRIES]  # sampler queries left for this repair (each costs up to ~1 s)
         for h in ((h, 0) if h > 0 else (0,)):  # the head as adapted, else none: the join starts where the arm is
@@ -108,8 +118,10 @@ class JoinRepair:
                     rest = planner._path(step, tail, q_j, scene, allowed, ms, dev, counts)
                 except (IKError, PlanningError):
                     continue
-                for how, qs in self._joins(planner, q_h, q_j, scene, allowed, sampled):
-                    join = self._timed(planner, f"{part.name}.join", qs, scene, allowed, part.t[j] - part.t[h])
+                if accept is not None and not accept(rest[1] if rest is not None else q_j):
+                    continue  # another elbow and wrist posture at the entry ends elsewhere in the null space
+                for how, qs in self._joins(planner, q_h, q_j, scene, join_allowed, sampled):
+                    join = self._timed(planner, f"{part.name}.join", qs, scene, join_allowed, part.t[j] - part.t[h])
                     if join is None:
                         continue
                     items = out + [join] + ([rest[0]] if rest is not None else [])
