@@ -79,3 +79,24 @@ def test_with_the_repair_the_same_placement_plans_through_with_move_changed(prov
                    Roles(SOURCE, SINK, BLOCK), SKILL)
     assert f.ok, f.reason
     assert [r.step for r in f.rules if r.repair] == ["move"]
+
+
+# A placement of study seed 1 where the sink's lid arc (post_sink.3) cannot be followed from the
+# posture the way to its handle ends in. The repair used to replace part of the arc itself by a
+# joint-space join while the hand held the handle: in the study such runs stopped on a tracking
+# error (the handle cannot leave its circle) or lost the handle.
+ARC = ((0.331, -0.6023, 10.72), (0.3486, -0.1173, -12.55))
+
+
+def test_a_lid_arc_is_never_repaired_the_way_to_its_handle_is(provider):
+    f = check_task(STEPS, observed_world(scene_for(TASK, None, *ARC)), provider, WorldStepPlanner().planner,
+                   Roles(SOURCE, SINK, BLOCK), SKILL)
+    assert f.ok, f.reason
+    repaired = {r.step: r.repair for r in f.rules if r.repair}
+    assert all(".3:" not in note for note in repaired.values()), repaired  # no arc (part 3 of a lid rule) changed
+    assert repaired["post_sink"].startswith("post_sink.1:") and "post_sink.3 unreachable from where it ended" in repaired["post_sink"]
+
+
+def test_the_placement_whose_lid_arc_needed_another_posture_succeeds_by_physics(provider):
+    r = reproduce(TASK, scene_for(TASK, None, *ARC), provider, SKILL)
+    assert r.success, r.reasons
