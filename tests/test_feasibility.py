@@ -100,3 +100,17 @@ def test_a_lid_arc_is_never_repaired_the_way_to_its_handle_is(provider):
 def test_the_placement_whose_lid_arc_needed_another_posture_succeeds_by_physics(provider):
     r = reproduce(TASK, scene_for(TASK, None, *ARC), provider, SKILL)
     assert r.success, r.reasons
+
+
+# Study seed 1, placement 32: pre_source's way to the source handle ends, solved forwards from any
+# entry posture tried, where the lid's arc runs joint 4 into its limit; solved back from another
+# posture at the handle it plans (the task is then refused later, at post_source, before motion).
+BACK = ((0.3144, -0.1599, -11.71), (0.4404, 0.2627, 56.19))
+
+
+def test_the_way_to_a_handle_is_solved_back_from_a_posture_the_lid_arc_can_be_followed_from(provider):
+    f = check_task(STEPS, observed_world(scene_for(TASK, None, *BACK)), provider, WorldStepPlanner().planner,
+                   Roles(SOURCE, SINK, BLOCK), SKILL)
+    pre_source = next(r for r in f.rules if r.step == "pre_source")
+    assert pre_source.ok, pre_source.reason
+    assert "solved back from another posture at its end (pre_source.3 unreachable from where it ended)" in pre_source.repair

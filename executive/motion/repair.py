@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from handloop.executive.motion.collision import PlanningScene, SweptMotion
-from handloop.executive.motion.ik import IKError
+from handloop.executive.motion.ik import IKError, resample
 from handloop.executive.motion.sampling import JointSampler
 from handloop.executive.motion.timing import TimingError
 from handloop.executive.robot import JointTrajectory
@@ -33,6 +33,7 @@ JOIN_RAD_S = 0.5  # rad/s: the join's pace on its largest joint move (well below
 JOIN_STEP = 0.05  # rad: joint waypoints of the join at most this far apart
 SAMPLED_TRIES = 2  # sampler queries per repair at most (the first two entries whose straight join is not free)
 POSTURES = 8  # other postures the entry is solved from when neither where the arm is nor home serves
+END_POSTURES = 16  # postures at a tail's end tried for what must follow it (as many as the reachability check's)
 
 
 @dataclass
@@ -129,18 +130,58 @@ class JoinRepair:
                     note = (f"{part.name}: taught free-space part (samples {h}-{j} of {len(part.t)}) replaced by a {how} "
                             f"to the taught entry, shape {'kept before and ' if h > 0 else ''}as taught from the entry on ({why})")
                     return Repaired(items, q_end, note)
+            if accept is not None:
+                found = self._to_posture(planner, part, tail, kept[-1], q_h, out, scene, allowed, join_allowed, accept,
+                                         sampled, part.t[j] - part.t[h], f"{h}-{j} of {len(part.t)}", why)
+                if found is not None:
+                    return found
+        return None
+
+    def _to_posture(self, planner, part: CartesianPath, tail: CartesianPath, T_end: np.ndarray, q_h: np.ndarray,
+                    out: list[JointTrajectory], scene: PlanningScene, allowed, join_allowed,
+                    accept: Callable[[np.ndarray], bool], sampled: list[int], join_s: float, span: str,
+                    why: str) -> Repaired | None:
+        """Head + join + the tail solved backwards from a posture at its end that ``accept`` takes.
+
+        Solved forwards, the tail ends wherever the null space carries the arm from its entry; a
+        lid's arc may be followable only from another elbow and wrist posture at the handle. So
+        postures at the tail's end are tried first (where the arm is, home, fixed others), the
+        tail's IK runs from there back to its entry, and the join goes to that entry.
+        """
+        for seed in self._seeds(planner, q_h, END_POSTURES):
+            try:
+                q_end = planner.ik.solve_pose(T_end, seed)
+            except IKError:
+                continue
+            if not accept(q_end):
+                continue
+            back = resample(tail.t[-1] - tail.t[::-1], tail.T[::-1], planner.ik.opt)
+            try:
+                qs = planner.ik.solve(back.t, back.T, q_end).q[::-1]
+            except IKError:
+                continue
+            rest = self._timed(planner, part.name, qs, scene, allowed, float(tail.t[-1]))
+            if rest is None:
+                continue
+            for how, corners in self._joins(planner, q_h, qs[0], scene, join_allowed, sampled):
+                join = self._timed(planner, f"{part.name}.join", corners, scene, join_allowed, join_s)
+                if join is None:
+                    continue
+                note = (f"{part.name}: taught free-space part (samples {span}) replaced by a {how} to the taught "
+                        f"entry, the shape as taught from the entry on solved back from another posture at its end ({why})")
+                return Repaired(out + [join, rest], q_end, note)
         return None
 
     @staticmethod
-    def _seeds(planner, q_h: np.ndarray):
-        """Postures the tail's entry is solved from: where the arm is, its home, then other elbow
-        and wrist postures (fixed draws within the limits, the same every time), for an entry whose
-        tail reaches a joint limit from the first two."""
+    def _seeds(planner, q_h: np.ndarray, n: int = POSTURES):
+        """Postures the tail's entry (or end) is solved from: where the arm is, its home, then
+        ``n`` other elbow and wrist postures (fixed draws within the limits, the same every time),
+        for an entry whose tail reaches a joint limit from the first two."""
         yield q_h
         yield planner.ik.home
         rng = np.random.default_rng(0)
         lo, hi = planner.ik.lo, planner.ik.hi
-        for _ in range(POSTURES):
+        for _ in range(n):
             yield lo + rng.uniform(size=7) * (hi - lo)
 
     def _joins(self, planner, q_a: np.ndarray, q_b: np.ndarray, scene: PlanningScene, allowed, sampled: list[int]):
