@@ -11,9 +11,9 @@ ends in the source frame, where placedown ends in the sink frame) and its entry 
 taught segment crosses into the container's outer box) are mapped to the new placement at the
 taught relative orientation, and each must have an IK solution within the joint limits that keeps
 the planning clearance from everything but the block. So must the motions the container itself
-dictates, whatever a method does elsewhere: a box lid's handle arc (the pre_ rule's motion from
-grasping the handle to letting it go; the lid turns about its hinge, so the hand must follow that
-arc) and a shelf's pull-out (pickup's motion until the TCP is out of the shelf's outer box: the
+dictates, whatever a method does elsewhere: a box lid's handle arcs (the pre_ and the post_ rule's
+motion from grasping the handle to letting it go, opening and closing; the lid turns about its
+hinge, so the hand must follow those arcs) and a shelf's pull-out (pickup's motion until the TCP is out of the shelf's outer box: the
 block leaves under the board). Each is solved
 along its taught poses with one continuous IK branch (the path IK's bound on joint steps), from
 the arm's home and from fixed other postures (:data:`ARC_SEEDS`), keeping the clearance at every
@@ -138,12 +138,12 @@ def dictated_paths(skill, frame: str, c: ContainerSpec, turn: np.ndarray = np.ey
     symmetric grasp turn; the lid's arc is the lid's own).
     """
     out = {}
-    if c.has_lid:
-        rule = skill.rule(f"pre_{frame}")
+    for step, name in (("pre", "lid arc"), ("post", "closing lid arc")):  # opening and closing: the lid's own motions
+        rule = skill.rule(f"{step}_{frame}") if c.has_lid else None
         parts = rule.parts if rule is not None else []
         for before, part, after in zip(parts, parts[1:], parts[2:]):
             if getattr(before, "kind", "") == "grasp" and getattr(after, "kind", "") in ("release", "open"):
-                out["lid arc"] = (*part.rollout(), float(before.width))
+                out[name] = (*part.rollout(), float(before.width))
     if frame == "source" and any(p.role == "board" for p in c.parts()):
         rule = skill.rule("pickup")
         grasp = next((p for p in rule.parts if getattr(p, "kind", "") == "grasp"), None) if rule is not None else None
@@ -216,7 +216,7 @@ def _grasps(planner: TrajectoryPlanner, scene: Scene, world, skill, turn: GraspT
 def _follow(planner: TrajectoryPlanner, scene: Scene, cid: str, name: str, t: np.ndarray, T: np.ndarray,
             width: float, q_grasp: np.ndarray) -> str:
     """"" when some continuous IK branch follows world poses ``T`` with clearance, else why not."""
-    if name == "lid arc":  # closed: only its pose at the start matters, and the lid moves with the hand
+    if name.endswith("lid arc"):  # the lid moves with the hand: only its pose at the start matters
         obstacles = PlanningScene.from_scene(scene)
         obstacles = PlanningScene([o for o in obstacles.obstacles if o.name not in (f"{cid}/lid", f"{cid}/handle")],
                                   finger_opening=width)

@@ -146,10 +146,24 @@ def run_job(job: Job) -> Row:
     skill = _SKILLS[(job.task, job.style)]
     provider, ref = _provider(job.method, skill)
     r = reproduce(job.task, scene_of(job.task, job.placement), provider, ref, config=job.placement.index,
-                  perception=job.perception, planner=WorldStepPlanner(speed=job.speed))
+                  perception=job.perception, planner=WorldStepPlanner(speed=job.speed),
+                  timeout_s=time_limit(skill))
     repairs = [x["repair"] for x in (r.feasibility or {}).get("rules", []) if x.get("repair")]
     return _row(job, True, r.success, "" if r.success else cause_of(r), "; ".join(repairs),
                 r.duration_s, r.plan_ms, r.wall_s, "" if r.success else (r.reasons[0] if r.reasons else ""), r.cause)
+
+
+RUN_LIMIT_S = 120.0  # s on the robot's clock: a run's time limit at least
+TAUGHT_TIMES = 2.0  # ... and at least this many times as long as the demonstrated rules took
+
+
+def time_limit(skill: dict) -> float:
+    """A run's time limit (robot clock): a careful teacher's box_to_box takes 110 s as taught, so
+    a fixed 120 s stopped its runs that had a slower repaired join as "timed out" in post_source."""
+    from handloop.skills.rules import Skill
+
+    taught = sum(r.duration for r in Skill.from_dict(skill["segmented"]).rules)
+    return max(RUN_LIMIT_S, TAUGHT_TIMES * taught)
 
 
 def _row(job: Job, reach: bool, success: bool | None, cause: str, repair: str, duration: float, plan_ms: float,

@@ -185,6 +185,12 @@ def test_a_box_with_its_lid_opened_as_taught_is_reachable_at_the_teaching_pose(t
     far = Placement(12, (0.3141, 0.2769, 9.97), (0.308, 0.6287, 3.55))
     reach = reachable("box_to_box", far, skill, planner)
     assert not reach.ok and reach.why.startswith("sink lid arc has no continuous IK branch"), reach.why
+    # The source turned 27 deg, 0.72 m out: its lid opens (that arc has a branch), but the arc that
+    # closes it again starts from the open lid at its stop and has none (classed reachable and then
+    # refused at post_source, before).
+    shut = Placement(18, (0.5181, -0.4972, 26.6), (0.4935, -0.0297, 48.39))
+    reach = reachable("box_to_box", shut, skill, planner)
+    assert not reach.ok and reach.why.startswith("source closing lid arc has no continuous IK branch"), reach.why
 
 
 def _fake_reach(monkeypatch, ok):
