@@ -181,7 +181,7 @@ def reachable(task: str, placement: Placement, skill, planner: TrajectoryPlanner
         why = _grasps(planner, scene, world, skill, turn)
         if not why:
             return Reach(True)
-        if why.startswith(("source lid arc", "sink lid arc")):
+        if "lid arc" in why:  # opening or closing
             return Reach(False, why)  # the lid's own motion: no grasp yaw changes it
         first = first or why
     return Reach(False, first)

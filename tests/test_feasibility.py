@@ -102,9 +102,10 @@ def test_the_placement_whose_lid_arc_needed_another_posture_succeeds_by_physics(
     assert r.success, r.reasons
 
 
-# Study seed 1, placement 32: pre_source's way to the source handle ends, solved forwards from any
-# entry posture tried, where the lid's arc runs joint 4 into its limit; solved back from another
-# posture at the handle it plans (the task is then refused later, at post_source, before motion).
+# Study seed 1, placement 32: pre_source's way to the source handle, solved forwards from every
+# entry posture tried, reaches joint 4's limit or ends where the lid's arc cannot be followed;
+# solved back from another posture at the handle it plans (the task is then refused later, at
+# post_source, before motion).
 BACK = ((0.3144, -0.1599, -11.71), (0.4404, 0.2627, 56.19))
 
 
@@ -113,4 +114,4 @@ def test_the_way_to_a_handle_is_solved_back_from_a_posture_the_lid_arc_can_be_fo
                    Roles(SOURCE, SINK, BLOCK), SKILL)
     pre_source = next(r for r in f.rules if r.step == "pre_source")
     assert pre_source.ok, pre_source.reason
-    assert "solved back from another posture at its end (pre_source.3 unreachable from where it ended)" in pre_source.repair
+    assert pre_source.repair.startswith("pre_source.1:") and "solved back from another posture at its end" in pre_source.repair
