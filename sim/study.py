@@ -162,7 +162,8 @@ def time_limit(skill: dict) -> float:
     a fixed 120 s stopped its runs that had a slower repaired join as "timed out" in post_source."""
     from handloop.skills.rules import Skill
 
-    taught = sum(r.duration for r in Skill.from_dict(skill["segmented"]).rules)
+    segmented = skill.get("segmented")
+    taught = sum(r.duration for r in Skill.from_dict(segmented).rules) if segmented else 0.0
     return max(RUN_LIMIT_S, TAUGHT_TIMES * taught)
 
 
