@@ -8,6 +8,8 @@ With camera conditions (:func:`condition_figures`; the sim's are :mod:`handloop.
 each task and configuration is located from ``frames`` degraded frames, as the Observe node does,
 and every container counted as located, rejected or not seen; a located estimate farther from
 the truth than the task tolerates (5 mm, 1 deg) is a *wrong pose accepted*, which must never happen.
+What the table's reference markers said about the camera is reported too: the largest correction
+of its pose, the largest reference residual and the scenes whose camera was not trusted.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.detect import MarkerDetector
 from handloop.executive.perception.limits import TrustLimits
 from handloop.executive.perception.locate import Grab, PerceptionError, judge_image
+from handloop.executive.perception.reference import ReferenceFit
 from handloop.executive.perception.registry import MarkerRegistry
 from handloop.executive.perception.trust import fuse
 from handloop.executive.scene import Scene
@@ -108,10 +111,11 @@ def condition_figures(condition_frames: ConditionFrames, tasks: list[str] | tupl
     for cond in conditions:
         status: list[str] = []
         dpos, dyaw, wrong = [], [], []
+        references: list[ReferenceFit] = []
         for task in tasks:
             for k in configs:
                 scene, grab, camera = condition_frames(task, k, cond)
-                for e in locate(grab, camera, MarkerRegistry.from_scene(scene), n_frames=frames):
+                for e in locate(grab, camera, MarkerRegistry.from_scene(scene), n_frames=frames, on_reference=references.append):
                     status.append(e.status)
                     if not e.located:
                         continue
@@ -135,6 +139,9 @@ def condition_figures(condition_frames: ConditionFrames, tasks: list[str] | tupl
                 fig("containers not seen", share("not_seen"), "%"),
                 fig("position error, median", np.median(mm), "mm"), fig("position error, max", np.max(mm), "mm", POSITION_TARGET_M * 1000),
                 fig("yaw error, max", np.max(deg), "deg", YAW_TARGET_DEG),
-                fig(WRONG, len(wrong), "containers", 0, "; ".join(wrong))]
+                fig(WRONG, len(wrong), "containers", 0, "; ".join(wrong)),
+                fig("camera correction, max", max((r.correction_m * 1000 for r in references), default=np.nan), "mm"),
+                fig("reference rms, max", max((max(r.rms_px.values(), default=np.nan) for r in references), default=np.nan), "px"),
+                fig("camera not trusted", sum(1 for r in references if r.problem), "scenes")]
         progress(f"{cond}: {share('located')} % located, {share('rejected')} % rejected, {len(wrong)} wrong poses accepted")
     return out

@@ -62,6 +62,24 @@ class MarkerSpec:
     T: np.ndarray
 
 
+# A marker lying face up with its printed image upright as the overhead camera sees it: image x
+# (right) along world -y, image y (up) along +x, face normal +z.
+R_MARKER_FACE_UP = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def default_references() -> list[MarkerSpec]:
+    """The cell's surveyed reference markers: printed flat on the table, ``T`` in the world frame.
+
+    Four, at the corners of the camera's view of the workspace, where no container of the
+    paper's configurations (series 1 and 2) stands; the far two are 6 cm, the largest that keeps
+    clear of a shelf shifted 10 cm back. Perception measures the camera's pose from them
+    (docs/perception.md, "The surveyed reference"). Ids 46-49, the top of ``DICT_4X4_50``.
+    """
+    near, far = ((0.22, 0.45), (0.22, -0.45)), ((0.94, 0.35), (0.94, -0.35))
+    return [MarkerSpec(i, size, g.transform(R_MARKER_FACE_UP, [x, y, 0.0]))
+            for i, ((x, y), size) in enumerate([(p, 0.08) for p in near] + [(p, 0.06) for p in far], start=46)]
+
+
 @dataclass(frozen=True)
 class ContainerSpec:
     """A source or sink: its kind, its inner dimensions, and where the scene lays it out.
@@ -243,6 +261,7 @@ class Scene:
     blocks: list[BlockSpec]
     table: TableSpec = field(default_factory=TableSpec)
     camera: CameraSpec = field(default_factory=CameraSpec)
+    references: list[MarkerSpec] = field(default_factory=default_references)  # in the world frame
 
     def container(self, cid: str) -> ContainerSpec:
         for c in self.containers:
@@ -290,7 +309,7 @@ class Scene:
         def container(c: ContainerSpec) -> dict:
             d = asdict(c)
             d["pose"] = [c.pose[0], c.pose[1], float(np.degrees(c.pose[2]))]
-            d["markers"] = [{"id": m.id, "size": m.size, "T": np.asarray(m.T).tolist()} for m in c.markers]
+            d["markers"] = [_marker(m) for m in c.markers]
             return d
 
         blocks = []
@@ -302,6 +321,7 @@ class Scene:
             "format": FORMAT, "version": VERSION,
             "table": asdict(self.table), "camera": asdict(self.camera),
             "containers": [container(c) for c in self.containers], "blocks": blocks,
+            "references": [_marker(m) for m in self.references],
         }
 
     @classmethod
@@ -317,14 +337,16 @@ class Scene:
                     raise SceneError(f"{where}: containers[{i}].kind must be one of {KINDS}, got {c.get('kind')!r}")
                 c = dict(c)
                 x, y, yaw = c.pop("pose")
-                markers = [MarkerSpec(int(m["id"]), float(m["size"]), np.array(m["T"], float)) for m in c.pop("markers", [])]
+                markers = [_read_marker(m) for m in c.pop("markers", [])]
                 containers.append(ContainerSpec(pose=(float(x), float(y), float(np.radians(yaw))), markers=markers, **_tuples(c)))
             blocks = []
             for b in d["blocks"]:
                 b = dict(b)
                 ox, oy, oyaw = b.pop("offset", (0.0, 0.0, 0.0))
                 blocks.append(BlockSpec(offset=(float(ox), float(oy), float(np.radians(oyaw))), **_tuples(b)))
-            return cls(containers, blocks, TableSpec(**_tuples(d.get("table", {}))), CameraSpec(**_tuples(d.get("camera", {}))))
+            # A file without "references" describes the default cell (as without "camera"); [] is a cell without them.
+            references = [_read_marker(m) for m in d["references"]] if "references" in d else default_references()
+            return cls(containers, blocks, TableSpec(**_tuples(d.get("table", {}))), CameraSpec(**_tuples(d.get("camera", {}))), references)
         except KeyError as e:
             raise SceneError(f"{where}: missing field {e.args[0]!r}") from None
         except TypeError as e:
@@ -341,3 +363,11 @@ class Scene:
 
 def _tuples(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _marker(m: MarkerSpec) -> dict:
+    return {"id": m.id, "size": m.size, "T": np.asarray(m.T).tolist()}
+
+
+def _read_marker(m: dict) -> MarkerSpec:
+    return MarkerSpec(int(m["id"]), float(m["size"]), np.array(m["T"], float))

@@ -14,7 +14,8 @@ MuJoCo bodies with names that contacts and observations can be reported by:
   weld constraints and nothing is attached kinematically.
 - ArUco markers: visual-only thin box geoms ``c/marker_<id>`` textured with the marker image;
   each block carries one over its top face, ``b/marker_<id>``
-  (:func:`executive.perception.objects.object_markers`).
+  (:func:`executive.perception.objects.object_markers`).;
+  the cell's reference markers on the table ``reference/marker_<id>``.
 - Camera ``scene_camera`` from ``CameraSpec`` (MuJoCo looks along -z with y up; the spec is in
   the OpenCV convention, z forward and y down).
 """
@@ -33,6 +34,7 @@ from handloop.sim import panda
 
 CAMERA = "scene_camera"
 TABLE = "table"
+REFERENCE = "reference"  # owner name of the table's reference markers
 LID_OPEN_MAX = 1.8  # rad: about 13 degrees past vertical, where the lid rests on its stop
 LID_DAMPING = 0.02  # N m s/rad: a lid swings shut in about a second, not instantly
 LID_DENSITY = 600.0  # kg/m^3, plywood
@@ -203,6 +205,8 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     _env_geom(spec.worldbody, scene.table.part())
     for container in scene.containers:
         add_container(spec, container)
+    for marker in scene.references:
+        _add_marker(spec, spec.worldbody, marker_geom(REFERENCE, marker.id), marker)
     markers = object_markers(scene)
     for block in scene.blocks:
         add_block(spec, block, scene.container(block.inside), markers[block.id])

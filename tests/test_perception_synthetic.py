@@ -54,7 +54,7 @@ def test_edge_refined_corners_are_unbiased_where_contour_corners_shrink():
     truth = {e.id: cam.project((scene.container(e.container).T_world @ np.c_[e.corners(), np.ones(4)].T).T[:, :3]) for e in reg.markers}
 
     def shrink_and_error(refinement):
-        dets = MarkerDetector(refinement).detect(img)
+        dets = [d for d in MarkerDetector(refinement).detect(img) if d.id in truth]  # not the table's references
         assert sorted(d.id for d in dets) == [0, 1, 2, 3]
         shrink, err = [], []
         for d in dets:

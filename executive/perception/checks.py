@@ -7,9 +7,19 @@ Evidence that an estimate is wrong, in the order it is looked for:
    from it (it lies on an opened lid, is propped up, or is not the registered marker);
 3. disagreeing markers: two markers of one container that place it differently (one printed
    upside down shows up as a 180 deg disagreement); with three or more, a majority outvotes one;
-4. off-plane board: the container's free 6-DoF pose over all its corners floats above or sinks
+4. edges moved: the black squares of all its markers look larger or smaller than registered by
+   more than an image can explain (a marker printed at another size than registered);
+5. off-plane board: the container's free 6-DoF pose over all its corners floats above or sinks
    below the table, or tilts (lifted or propped up), and the planar fit leaves a residual that a
    container standing on the table would not.
+
+Before 5, the common shift of the markers' edges (4) is taken out of their corners: an
+overexposed frame clips the white around a black square, the blurred clipped white eats into it,
+and every edge moves inwards by the same fraction of a pixel. Left in, that shrink reads as the
+markers being farther away (10-20 mm below the table at a gain of 1.6-1.9) while the planar pose
+is still right. Taken out, the board's height rests on the distance between its markers' centres
+and on their parallax, which a symmetric shrink does not change and a lift does (1 cm is 1 % of
+the 1 m to the camera). A container seen by one marker has no such baseline and keeps its corners.
 
 A container none of whose markers is decoded is ``not_seen``; its other verdicts are ``ok`` or
 ``rejected``, the reason saying which evidence and how much of it.
@@ -22,6 +32,7 @@ from typing import Literal
 
 import numpy as np
 
+from handloop.executive import geometry as g
 from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.detect import Detection
 from handloop.executive.perception.estimate import MarkerView, PlanarFit, Pose2, free_pose, ippe_branches, planar_fit, planar_guess
@@ -77,7 +88,11 @@ def judge_container(cid: str, kind: str, entries: list[MarkerEntry], by_id: dict
     if disagreement:
         return verdict("rejected", disagreement, missing=missing)
     fit = planar_fit(kept, camera, singles[kept[0].entry.id].pose, limits.sigma_floor_px)
-    problems, measures = _plane_problems(kept, camera, fit, limits)
+    lift = fit_lift(kept, camera, fit, limits.sigma_floor_px) if len(kept) >= 2 else None
+    if lift is not None:
+        kept = lift.views
+        fit = planar_fit(kept, camera, fit.pose, limits.sigma_floor_px)
+    problems, measures = _plane_problems(kept, camera, fit, limits, lift)
     if problems:
         return verdict("rejected", "; ".join(problems) + " (lifted, tilted, or a marker not where it is registered?)", missing=missing, measures=measures)
     notes = [f"marker {i} not seen" for i in missing] + [f"marker {i} outvoted by the others" for i in outvoted]
@@ -100,12 +115,67 @@ def _single_fits(views: list[MarkerView], camera: CameraModel, limits: TrustLimi
     return singles, ""
 
 
-def _plane_problems(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, limits: TrustLimits) -> tuple[list[str], dict[str, float]]:
-    """How the agreeing markers contradict a container standing on the table (none: ``[]``)."""
-    height, tilt, normal = _off_plane(views, camera, fit)
-    tolerance = max(limits.max_height_m, _height_resolution(views, camera, limits.corner_bias_px))
+@dataclass(frozen=True)
+class Lift:
+    """A container's board fitted with two more unknowns than its planar pose: how far above its
+    registered height it stands, and how far every marker's edges sit outside where its registered
+    size puts them (one shift for all: what overexposure or blur does to a frame)."""
+
+    height_m: float
+    height_sigma_m: float  # one standard deviation, from the residuals (floored as the planar fit's)
+    shift_px: float  # outward; overexposure gives an inward (negative) shift
+    views: list[MarkerView]  # the views with the shift taken out of their corners
+
+
+def fit_lift(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, sigma_floor_px: float, iterations: int = 6) -> Lift:
+    """Gauss-Newton over (x, y, yaw, height, relative size) on all corners, from the planar fit.
+
+    A lift makes each marker look larger and their centres spread; a shifted edge changes only
+    each marker's size. So the height rests on the markers' centres (their distance and their
+    parallax), the size on each marker's own corners, and both are told apart.
+    """
+    Q = np.vstack([v.points for v in views])
+    centres = np.vstack([np.repeat(v.points.mean(axis=0, keepdims=True), 4, axis=0) for v in views])
+    px = np.vstack([v.pixels for v in views]).ravel()
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        P = centres + (Q - centres) * (1.0 + p[4])
+        P[:, 2] += p[3]
+        return camera.project((g.planar(*p[:3]) @ np.column_stack([P, np.ones(len(P))]).T).T[:, :3]).ravel() - px
+
+    p = np.array([*fit.pose, 0.0, 0.0])
+    steps = np.array([1e-5, 1e-5, 1e-5, 1e-5, 1e-5])
+    for _ in range(iterations):
+        r = residuals(p)
+        J = np.column_stack([(residuals(p + np.eye(5)[i] * steps[i]) - r) / steps[i] for i in range(5)])
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        p += step
+        if np.abs(step[:4]).max() < 1e-7:
+            break
+    r = residuals(p)
+    s = max(float(np.sqrt(r @ r / max(r.size - 5, 1))), sigma_floor_px)
+    cov = s ** 2 * np.linalg.pinv(J.T @ J)
+    # The size change in pixels: half a marker's side times the relative change, per marker.
+    sides = [float(np.linalg.norm(v.pixels - np.roll(v.pixels, 1, axis=0), axis=1).mean()) for v in views]
+    shift = float(p[4] * np.mean(sides) / 2)
+    unshifted = [MarkerView(v.entry, v.pixels - p[4] * (v.pixels - v.pixels.mean(axis=0))) for v in views]
+    return Lift(float(p[3]), float(np.sqrt(max(cov[3, 3], 0.0))), shift, unshifted)
+
+
+def _plane_problems(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, limits: TrustLimits,
+                    lift: Lift | None) -> tuple[list[str], dict[str, float]]:
+    """How the agreeing markers contradict a container standing on the table (none: ``[]``).
+
+    With two or more markers the height is :func:`fit_lift`'s, else the free pose's (whose
+    height rests on the marker's apparent size, so its tolerance grows for small markers).
+    """
+    free_height, tilt, normal = _off_plane(views, camera, fit)
+    if lift is None:
+        height, tolerance = free_height, max(limits.max_height_m, _height_resolution(views, camera, limits.corner_bias_px))
+    else:
+        height, tolerance = lift.height_m, max(limits.max_height_m, limits.height_sigmas * lift.height_sigma_m)
     measures = {"rms_px": fit.rms_px, "height_m": height, "tilt_deg": tilt, "height_tolerance_m": tolerance,
-                "normal_x": float(normal[0]), "normal_y": float(normal[1])}
+                "normal_x": float(normal[0]), "normal_y": float(normal[1]), "edge_shift_px": lift.shift_px if lift else 0.0}
     problems = []
     if abs(height) > tolerance:
         problems.append(f"its markers are {abs(height) * 1000:.0f} mm {'above' if height > 0 else 'below'} where a container standing on the table has them")
@@ -117,6 +187,9 @@ def _plane_problems(views: list[MarkerView], camera: CameraModel, fit: PlanarFit
                             + (f", which moves them {shift * 1000:.1f} mm sideways" if shift > limits.max_tilt_shift_m else ""))
     if fit.rms_px > limits.max_rms_px:
         problems.append(f"its corners miss the table-plane pose by {fit.rms_px:.2f} px RMS (limit {limits.max_rms_px} px)")
+    if lift is not None and abs(lift.shift_px) > limits.max_edge_shift_px:
+        problems.append(f"its markers' edges lie {abs(lift.shift_px):.2f} px {'outside' if lift.shift_px > 0 else 'inside'} where the "
+                        f"registered size puts them (limit {limits.max_edge_shift_px:g} px; a marker printed at another size than registered?)")
     return problems, measures
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from handloop.executive import geometry as g
-from handloop.executive.scene import ContainerSpec, MarkerSpec
+from handloop.executive.scene import R_MARKER_FACE_UP, ContainerSpec, MarkerSpec
 
 CELLS = 6  # DICT_4X4: 4 data cells plus a one-cell black border on each side
 QUIET_CELLS = 1  # white margin printed around the black square, in cells
@@ -34,9 +34,6 @@ MAX_SIZE = 0.08
 # configuration) cannot see the strip of table behind a wall that is narrower than about half the
 # wall's height; the marker's black square and the edge band around it must stay outside it.
 WALL_CLEARANCE = 0.5
-# Image x (right) along -y, image y (up) along +x, face normal +z: upright as the camera sees it
-# when the container faces the robot.
-_R_FACE_UP = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 def printed_size(size: float) -> float:
@@ -85,4 +82,4 @@ def default_markers(container: ContainerSpec, first_id: int) -> list[MarkerSpec]
     # On a tab, as far back from the wall as it allows: the wall hides a strip of the tab next
     # to it from a camera that looks over the container.
     back = depth / 2 - GAP - printed_size(size) / 2 if on_tab else 0.0
-    return [MarkerSpec(first_id + i, float(size), T_surface @ g.transform(_R_FACE_UP, [back, s * d, 0.0])) for i, s in enumerate((1, -1))]
+    return [MarkerSpec(first_id + i, float(size), T_surface @ g.transform(R_MARKER_FACE_UP, [back, s * d, 0.0])) for i, s in enumerate((1, -1))]

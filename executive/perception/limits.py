@@ -19,10 +19,12 @@ class TrustLimits:
     # One frame, one container.
     max_rms_px: float = 0.35  # reprojection RMS of the planar fit over all corners
     max_height_m: float = 0.006  # free 6-DoF board pose above/below the table plane ...
-    corner_bias_px: float = 0.15  # ... or more where markers this small in the image cannot tell
+    corner_bias_px: float = 0.15  # ... or more where markers this small in the image cannot tell (one marker seen)
+    height_sigmas: float = 4.0  # ... or more than this many standard deviations of a board's fitted height
     max_tilt_deg: float = 5.0  # free board pose of two or more markers
     max_tilt_shift_m: float = 0.004  # markers high up (a shelf's top) shifted sideways by that tilt
     max_marker_tilt_deg: float = 15.0  # a single marker's IPPE branch nearest the table's normal
+    max_edge_shift_px: float = 1.0  # all markers' edges moved this far together (overexposure measured: 0.3-0.5 px)
     agree_pos_m: float = 0.008  # two markers of a container place it this close ...
     agree_yaw_deg: float = 2.0  # ... and turned this alike
     sigma_floor_px: float = 0.1  # corner noise assumed at least, for the covariance
@@ -35,3 +37,7 @@ class TrustLimits:
     max_sigma_yaw_deg: float = 0.5
     # The whole scene.
     max_camera_tilt_deg: float = 0.5  # the table plane tilted this much in every board: the camera's calibration is off
+    # The surveyed reference markers (docs/perception.md, "The surveyed reference").
+    max_reference_rms_px: float = 0.5  # a reference's corners miss the camera the others agree on
+    max_camera_correction_m: float = 0.008  # the references put the camera this far from its calibration: it moved
+    max_camera_correction_deg: float = 0.8  # (twice the harsh condition's calibration error)

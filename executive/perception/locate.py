@@ -2,7 +2,9 @@
 
 :func:`locate` takes a few frames (a list of images, or a function that grabs one), detects the
 markers in each, judges every container per frame (:mod:`executive.perception.checks`) and fuses
-the frames (:mod:`executive.perception.trust`). :class:`PerceptionSource` wraps a camera, a
+the frames (:mod:`executive.perception.trust`), then checks the whole scene: the table plane
+(:func:`checks.camera_tilt_deg`) and, first of all, the surveyed reference markers, which say
+where the camera really is (:mod:`executive.perception.reference`). :class:`PerceptionSource` wraps a camera, a
 registry and a grab function into the ``locate()`` service the Observe node asks
 (``executive.observe.Locator``).
 """
@@ -18,6 +20,8 @@ from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.checks import FrameVerdict, camera_tilt_deg, judge_frame
 from handloop.executive.perception.detect import MarkerDetector
 from handloop.executive.perception.limits import TrustLimits
+from handloop.executive.perception.detect import Detection
+from handloop.executive.perception.reference import ReferenceFit, fit_camera
 from handloop.executive.perception.registry import MarkerRegistry
 from handloop.executive.perception.trust import ContainerEstimate, fuse
 from handloop.executive.scene import Scene
@@ -30,11 +34,16 @@ class PerceptionError(RuntimeError):
 
 
 def judge_image(image: np.ndarray, camera: CameraModel, registry: MarkerRegistry, detector: MarkerDetector, limits: TrustLimits) -> list[FrameVerdict]:
-    """One frame: detect the markers, then a verdict on every registered container."""
+    """One frame: detect the markers, then a verdict on every registered container (the camera as given)."""
+    return judge_frame(detect(image, camera, detector), camera, registry, limits)
+
+
+def detect(image: np.ndarray, camera: CameraModel, detector: MarkerDetector) -> list[Detection]:
+    """The markers in one frame of ``camera`` (an image of another size is refused)."""
     h, w = np.asarray(image).shape[:2]
     if (w, h) != (camera.width, camera.height):
         raise PerceptionError(f"the image is {w}x{h} pixels but the camera model is {camera.width}x{camera.height}")
-    return judge_frame(detector.detect(image), camera, registry, limits)
+    return detector.detect(image)
 
 
 def locate(
@@ -44,20 +53,35 @@ def locate(
     n_frames: int = 5,
     limits: TrustLimits | None = None,
     detector: MarkerDetector | None = None,
+    on_reference: Callable[[ReferenceFit], None] | None = None,
 ) -> list[ContainerEstimate]:
-    """Every registered container's estimate from up to ``n_frames`` frames, in registry order."""
+    """Every registered container's estimate from up to ``n_frames`` frames, in registry order.
+
+    ``on_reference`` is told what the surveyed reference markers said about the camera.
+    """
     limits = limits or TrustLimits()
     detector = detector or MarkerDetector()
-    per_frame = [judge_image(img, camera, registry, detector, limits) for img in _frames(images, n_frames)]
-    if not per_frame:
+    frames = [detect(img, camera, detector) for img in _frames(images, n_frames)]
+    if not frames:
         raise PerceptionError("no camera frames to locate containers in")
+    # The camera where the references put it (as calibrated when none are registered).
+    reference = fit_camera(frames, camera, registry, limits)
+    per_frame = [judge_frame(d, reference.camera, registry, limits) for d in frames]
     estimates = [fuse([frame[i] for frame in per_frame], limits) for i in range(len(registry.containers))]
+    # Evidence against the camera itself, not against a container: nothing it sees can be trusted.
+    why, camera_off = reference.problem, reference.camera_off
     tilt, boards = camera_tilt_deg(per_frame)
-    if tilt > limits.max_camera_tilt_deg:
-        # One tilt shared by every board is the camera's, not the containers': nothing it sees can be trusted.
-        why = (f"the table looks tilted {tilt:.2f} deg in all {boards} boards seen (limit {limits.max_camera_tilt_deg:g} deg): "
-               "the camera's calibrated pose is off (camera moved?)")
-        estimates = [replace(e, status="rejected", pose=None, sigma=None, reason=why) if e.located else e for e in estimates]
+    if not registry.references and tilt > limits.max_camera_tilt_deg:
+        # Without references, one tilt shared by every board is the best sign of a camera that moved
+        # (with them its pose is measured directly; the boards' tilt also carries their corners' biases).
+        why, camera_off = (f"the table looks tilted {tilt:.2f} deg in all {boards} boards seen (limit {limits.max_camera_tilt_deg:g} deg): "
+                           "the camera's calibrated pose is off (camera moved?)"), True
+    if why:
+        # A camera shown off also explains a rejected container; references not seen only leave the located ones unchecked.
+        hit = ("located", "rejected") if camera_off else ("located",)
+        estimates = [replace(e, status="rejected", pose=None, sigma=None, reason=why) if e.status in hit else e for e in estimates]
+    if on_reference:
+        on_reference(reference)
     return estimates
 
 
@@ -92,6 +116,7 @@ class PerceptionSource:
         self.limits = limits or TrustLimits()
         self.detector = detector or MarkerDetector()
         self.last: list[ContainerEstimate] = []
+        self.reference: ReferenceFit | None = None  # what the references said at the last locate()
 
     @classmethod
     def for_scene(cls, scene: Scene, grab: Grab, n_frames: int = 5, limits: TrustLimits | None = None) -> "PerceptionSource":
@@ -99,7 +124,8 @@ class PerceptionSource:
         return cls(CameraModel.from_spec(scene.camera), MarkerRegistry.from_scene(scene), grab, n_frames, limits)
 
     def locate(self) -> list[ContainerEstimate]:
-        self.last = locate(self.grab, self.camera, self.registry, self.n_frames, self.limits, self.detector)
+        self.last = locate(self.grab, self.camera, self.registry, self.n_frames, self.limits, self.detector,
+                           on_reference=lambda fit: setattr(self, "reference", fit))
         return self.last
 
 

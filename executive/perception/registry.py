@@ -4,7 +4,9 @@ Perception turns a detected marker id into geometry through this table: the cont
 to (id and kind), the printed size, and the marker's centre frame in the container frame (z out
 of the printed face, x to the right of the printed image, y up the image, as
 :class:`~executive.scene.MarkerSpec`). Containers are listed even when none of their markers is
-registered, so that perception can report them as not seen rather than forget them.
+registered, so that perception can report them as not seen rather than forget them. The cell's
+surveyed reference markers (``references``, ``T`` in the world frame) check the camera's
+calibration (:mod:`executive.perception.reference`).
 File format ``handloop.markers`` version 1 (JSON), documented in docs/perception.md.
 """
 
@@ -21,6 +23,7 @@ from handloop.executive.scene import KINDS, Scene
 FORMAT = "handloop.markers"
 VERSION = 1
 DICTIONARY = "DICT_4X4_50"
+REFERENCE = "reference"  # the "container" of a reference marker: the world (table) itself
 
 
 class RegistryError(ValueError):
@@ -59,13 +62,14 @@ class MarkerRegistry:
     containers: dict[str, str]
     markers: list[MarkerEntry] = field(default_factory=list)
     dictionary: str = DICTIONARY
+    references: list[MarkerEntry] = field(default_factory=list)  # container REFERENCE, T in the world
 
     def __post_init__(self) -> None:
         seen: dict[int, str] = {}
-        for m in self.markers:
+        for m in self.markers + self.references:
             if m.id in seen:
                 raise RegistryError(f"marker {m.id} is registered twice (on {seen[m.id]!r} and {m.container!r})")
-            if m.container not in self.containers:
+            if m.container not in self.containers and m.container != REFERENCE:
                 raise RegistryError(f"marker {m.id} belongs to unknown container {m.container!r}")
             if not (np.isfinite(m.size) and m.size > 0):
                 raise RegistryError(f"marker {m.id}: size must be a positive finite number, got {m.size}")
@@ -77,6 +81,7 @@ class MarkerRegistry:
         return cls(
             containers={c.id: c.kind for c in scene.containers},
             markers=[MarkerEntry(m.id, c.id, c.kind, float(m.size), np.asarray(m.T, float)) for c in scene.containers for m in c.markers],
+            references=[MarkerEntry(m.id, REFERENCE, "", float(m.size), np.asarray(m.T, float)) for m in scene.references],
         )
 
     def entry(self, marker_id: int) -> MarkerEntry | None:
@@ -96,6 +101,7 @@ class MarkerRegistry:
             "format": FORMAT, "version": VERSION, "dictionary": self.dictionary,
             "containers": [{"id": cid, "kind": kind} for cid, kind in self.containers.items()],
             "markers": [{"id": m.id, "container": m.container, "size": m.size, "T": np.asarray(m.T).tolist()} for m in self.markers],
+            "references": [{"id": m.id, "size": m.size, "T": np.asarray(m.T).tolist()} for m in self.references],
         }
 
     @classmethod
@@ -103,7 +109,7 @@ class MarkerRegistry:
         check_header(d, FORMAT, VERSION, RegistryError, where)
         if d.get("dictionary", DICTIONARY) != DICTIONARY:
             raise RegistryError(f"{where}: dictionary must be {DICTIONARY!r}, got {d.get('dictionary')!r}")
-        for name in ("containers", "markers"):
+        for name in ("containers", "markers", "references"):
             if not isinstance(d.get(name, []), list):
                 raise RegistryError(f"{where}: {name} must be a list")
         containers: dict[str, str] = {}
@@ -113,22 +119,11 @@ class MarkerRegistry:
             if not isinstance(c.get("kind"), str) or c["kind"] not in KINDS:
                 raise RegistryError(f"{where}: containers[{i}].kind must be one of {KINDS}, got {c.get('kind')!r}")
             containers[str(c["id"])] = c["kind"]
-        markers = []
-        for i, m in enumerate(d.get("markers", [])):
-            try:
-                cid = str(m["container"])
-                T = np.asarray(m["T"], float)
-                entry = MarkerEntry(int(m["id"]), cid, containers.get(cid, ""), float(m["size"]), T)
-            except KeyError as e:
-                raise RegistryError(f"{where}: markers[{i}] is missing field {e.args[0]!r}") from None
-            except (TypeError, ValueError, OverflowError) as e:
-                raise RegistryError(f"{where}: markers[{i}]: {e}") from None
-            if T.shape != (4, 4):
-                raise RegistryError(f"{where}: markers[{i}].T must be a 4x4 matrix, got shape {T.shape}")
-            check_rigid(T, RegistryError, f"{where}: markers[{i}].T")
-            markers.append(entry)
+        markers = [_entry(m, f"{where}: markers[{i}]", containers) for i, m in enumerate(d.get("markers", []))]
+        references = [_entry({**m, "container": REFERENCE} if isinstance(m, dict) else m, f"{where}: references[{i}]", containers)
+                      for i, m in enumerate(d.get("references", []))]
         try:
-            return cls(containers, markers)
+            return cls(containers, markers, references=references)
         except RegistryError as e:
             raise RegistryError(f"{where}: {e}") from None
 
@@ -138,3 +133,19 @@ class MarkerRegistry:
     @classmethod
     def load(cls, path: str | Path) -> "MarkerRegistry":
         return cls.from_dict(read_json(path, RegistryError), where=str(path))
+
+
+def _entry(m: object, where: str, containers: dict[str, str]) -> MarkerEntry:
+    """One marker of a registry file (``where`` names it in errors)."""
+    try:
+        cid = str(m["container"])  # type: ignore[index]
+        T = np.asarray(m["T"], float)  # type: ignore[index]
+        entry = MarkerEntry(int(m["id"]), cid, containers.get(cid, ""), float(m["size"]), T)  # type: ignore[index]
+    except KeyError as e:
+        raise RegistryError(f"{where} is missing field {e.args[0]!r}") from None
+    except (TypeError, ValueError, OverflowError) as e:
+        raise RegistryError(f"{where}: {e}") from None
+    if T.shape != (4, 4):
+        raise RegistryError(f"{where}.T must be a 4x4 matrix, got shape {T.shape}")
+    check_rigid(T, RegistryError, f"{where}.T")
+    return entry

@@ -1,6 +1,7 @@
 """Synthetic camera images of a scene's markers, for tests and benchmarks without MuJoCo.
 
-Draws the table, each container's footprint and marker tab, and its ArUco markers through a
+Draws the table, each container's footprint and marker tab, its ArUco markers and the table's
+reference markers through a
 :class:`~executive.perception.camera.CameraModel`: every planar part is mapped into the image by
 its homography at ``supersample`` times the resolution and area-averaged down (anti-aliased
 edges as a real lens and sensor give), then blurred, lens-distorted and given sensor noise.
@@ -18,7 +19,7 @@ import numpy as np
 from handloop.executive import geometry as g
 from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.registry import DICTIONARY
-from handloop.executive.scene import TAB_THICKNESS, ContainerSpec, Scene
+from handloop.executive.scene import TAB_THICKNESS, ContainerSpec, MarkerSpec, Scene
 
 TABLE_GREY = 120
 FOOTPRINT_GREY = 70
@@ -59,6 +60,8 @@ def synthetic_image(
     T_cw = camera.T_camera_world
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, DICTIONARY))
 
+    for m in scene.references:  # on the table, under whatever stands on it
+        _print(canvas, K, T_cw, m, dictionary, faults)
     for c in scene.containers:
         T_wc = faults.T_world_container.get(c.id, c.T_world)
         ox, oy, height = c.outer
@@ -66,12 +69,7 @@ def synthetic_image(
         if c.tab > 0:
             _fill(canvas, K, T_cw @ T_wc, _rect(ox, ox + c.tab, -oy, oy, TAB_THICKNESS), TAB_GREY)
         for m in c.markers:
-            if m.id in faults.hidden:
-                continue
-            T_cm = T_cw @ T_wc @ np.asarray(m.T)
-            q = m.size / 2 + m.size / _MODULES  # a one-module white surround
-            _fill(canvas, K, T_cm, _rect(-q, q, -q, q, 0.0), TAB_GREY)
-            _warp_marker(canvas, K, T_cm, dictionary, m.id, m.size, flipped=m.id in faults.flipped)
+            _print(canvas, K, T_cw @ T_wc, m, dictionary, faults)
     for poly in faults.occluders:
         _fill(canvas, K, T_cw, np.asarray(poly, float), 40)
 
@@ -84,6 +82,16 @@ def synthetic_image(
         rng = np.random.default_rng(seed)
         img = np.clip(img + rng.normal(0.0, noise, img.shape), 0, 255).astype(np.uint8)
     return img
+
+
+def _print(canvas: np.ndarray, K: np.ndarray, T_cam_owner: np.ndarray, m: MarkerSpec, dictionary, faults: Faults) -> None:
+    """A marker printed with a one-module white surround on its owner (a container, or the world)."""
+    if m.id in faults.hidden:
+        return
+    T_cm = T_cam_owner @ np.asarray(m.T)
+    q = m.size / 2 + m.size / _MODULES
+    _fill(canvas, K, T_cm, _rect(-q, q, -q, q, 0.0), TAB_GREY)
+    _warp_marker(canvas, K, T_cm, dictionary, m.id, m.size, flipped=m.id in faults.flipped)
 
 
 def _rect(x0: float, x1: float, y0: float, y1: float, z: float) -> np.ndarray:
