@@ -127,7 +127,7 @@ class Lift:
     views: list[MarkerView]  # the views with the shift taken out of their corners
 
 
-def fit_lift(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, sigma_floor_px: float, iterations: int = 6) -> Lift:
+def fit_lift(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, sigma_floor_px: float, iterations: int = 4) -> Lift:
     """Gauss-Newton over (x, y, yaw, height, relative size) on all corners, from the planar fit.
 
     A lift makes each marker look larger and their centres spread; a shifted edge changes only
@@ -136,23 +136,37 @@ def fit_lift(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, sigma
     """
     Q = np.vstack([v.points for v in views])
     centres = np.vstack([np.repeat(v.points.mean(axis=0, keepdims=True), 4, axis=0) for v in views])
-    px = np.vstack([v.pixels for v in views]).ravel()
+    # As the planar fit: undistorted normalized coordinates, residuals in (undistorted) pixels.
+    obs = camera.normalize(np.vstack([v.pixels for v in views]))
+    T_cw = camera.T_camera_world
+    f = camera.focal
+    R_cw, t_cw = T_cw[:3, :3], T_cw[:3, 3]
 
-    def residuals(p: np.ndarray) -> np.ndarray:
-        P = centres + (Q - centres) * (1.0 + p[4])
-        P[:, 2] += p[3]
-        return camera.project((g.planar(*p[:3]) @ np.column_stack([P, np.ones(len(P))]).T).T[:, :3]).ravel() - px
+    def residuals(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel residuals (2N,) at p = (x, y, yaw, height, relative size) and their Jacobian (2N, 5)."""
+        Rz = g.rot_z(p[2])[:3, :3]
+        arm = Rz @ ((Q - centres) * (1.0 + p[4])).T  # (3, N): corner about its marker's centre, turned
+        W = (Rz @ centres.T + arm).T + [p[0], p[1], p[3]]  # world corners
+        Pc = W @ R_cw.T + t_cw
+        uv = Pc[:, :2] / Pc[:, 2:3]
+        dW = np.zeros((len(Q), 3, 5))  # corner, world axis, parameter
+        dW[:, 0, 0] = 1.0
+        dW[:, 1, 1] = 1.0
+        dW[:, 0, 2], dW[:, 1, 2] = -(W[:, 1] - p[1]), W[:, 0] - p[0]
+        dW[:, 2, 3] = 1.0
+        dW[:, :, 4] = arm.T / (1.0 + p[4])
+        dPc = np.einsum("ij,njk->nik", R_cw, dW)
+        J = (f / Pc[:, 2])[:, None, None] * (dPc[:, :2, :] - uv[:, :, None] * dPc[:, 2:3, :])
+        return (f * (uv - obs)).ravel(), J.reshape(-1, 5)
 
     p = np.array([*fit.pose, 0.0, 0.0])
-    steps = np.array([1e-5, 1e-5, 1e-5, 1e-5, 1e-5])
-    for _ in range(iterations):
-        r = residuals(p)
-        J = np.column_stack([(residuals(p + np.eye(5)[i] * steps[i]) - r) / steps[i] for i in range(5)])
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+    for _ in range(iterations):  # from the planar pose, two or three steps converge
+        r, J = residuals(p)
+        step = np.linalg.solve(J.T @ J, -(J.T @ r))
         p += step
         if np.abs(step[:4]).max() < 1e-7:
             break
-    r = residuals(p)
+    r, J = residuals(p)
     s = max(float(np.sqrt(r @ r / max(r.size - 5, 1))), sigma_floor_px)
     cov = s ** 2 * np.linalg.pinv(J.T @ J)
     # The size change in pixels: half a marker's side times the relative change, per marker.

@@ -82,13 +82,15 @@ def fit_camera(frames: list[list[Detection]], camera: CameraModel, registry: Mar
     ids = [i for f in views for i in f if i in entries]
     P = np.vstack([entries[i].corners() for f in views for i in f if i in entries])  # world (the references' T is in the world)
     C = np.vstack([np.repeat(entries[i].corners().mean(axis=0, keepdims=True), 4, axis=0) for f in views for i in f if i in entries])
-    px = np.vstack([f[i] for f in views for i in f if i in entries]).ravel()
+    obs = camera.normalize(np.vstack([f[i] for f in views for i in f if i in entries]))  # undistorted, as the planar fit
 
     def moved(p: np.ndarray) -> CameraModel:
         return replace(camera, T_world=camera.T_world @ g.transform(cv2.Rodrigues(p[:3])[0], p[3:6]))
 
     def residuals(p: np.ndarray) -> np.ndarray:
-        return moved(p).project(C + (P - C) * (1.0 + p[6])).ravel() - px
+        T = moved(p).T_camera_world
+        Pc = (C + (P - C) * (1.0 + p[6])) @ T[:3, :3].T + T[:3, 3]
+        return (camera.focal * (Pc[:, :2] / Pc[:, 2:3] - obs)).ravel()
 
     def weighted(p: np.ndarray) -> np.ndarray:
         # Seen from above, a table-level marker moves alike whether the camera shifts or tilts
