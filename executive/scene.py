@@ -73,11 +73,11 @@ def default_references() -> list[MarkerSpec]:
     Four, at the corners of the camera's view of the workspace, where no container of the
     paper's configurations (series 1 and 2) stands; the far two are 6 cm, the largest that keeps
     clear of a shelf shifted 10 cm back. Perception measures the camera's pose from them
-    (docs/perception.md, "The surveyed reference"). Ids 46-49, the top of ``DICT_4X4_50``.
+    (docs/perception.md, "The surveyed reference"). Ids 30-33, clear of the containers' (0-3) and the blocks' (40-49).
     """
     near, far = ((0.22, 0.45), (0.22, -0.45)), ((0.94, 0.35), (0.94, -0.35))
     return [MarkerSpec(i, size, g.transform(R_MARKER_FACE_UP, [x, y, 0.0]))
-            for i, ((x, y), size) in enumerate([(p, 0.08) for p in near] + [(p, 0.06) for p in far], start=46)]
+            for i, ((x, y), size) in enumerate([(p, 0.08) for p in near] + [(p, 0.06) for p in far], start=30)]
 
 
 @dataclass(frozen=True)

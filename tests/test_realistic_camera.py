@@ -102,7 +102,7 @@ def test_a_reference_marker_moved_since_its_survey_is_not_trusted():
     from handloop.sim.builder import REFERENCE, marker_geom
 
     def bump(model):
-        model.geom(marker_geom(REFERENCE, 49)).pos[0] += 0.01  # pushed 1 cm along the table
+        model.geom(marker_geom(REFERENCE, 33)).pos[0] += 0.01  # pushed 1 cm along the table
 
     scene, est = _located("crate_to_crate", 1, "clean", frames=2, model_edit=bump)
     for e in est.values():
