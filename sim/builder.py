@@ -14,7 +14,7 @@ MuJoCo bodies with names that contacts and observations can be reported by:
   weld constraints and nothing is attached kinematically.
 - ArUco markers: visual-only thin box geoms ``c/marker_<id>`` textured with the marker image;
   each block carries one over its top face, ``b/marker_<id>``
-  (:func:`executive.perception.objects.object_markers`).;
+  (:func:`executive.perception.objects.object_markers`);
   the cell's reference markers on the table ``reference/marker_<id>``.
 - Camera ``scene_camera`` from ``CameraSpec`` (MuJoCo looks along -z with y up; the spec is in
   the OpenCV convention, z forward and y down).
