@@ -167,3 +167,39 @@ def test_a_trembling_teacher_without_marks_is_segmented_within_a_fifth_of_a_seco
     seg = segment(demo, auto=True)
     for b in seg.boundaries:
         assert b.error_s is not None and abs(b.error_s) <= 0.2, (b.step, b.offset_s, b.rest_s)
+
+
+@pytest.mark.slow
+def test_teaching_is_a_pure_function_of_its_seed_in_one_process_and_across_processes(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from handloop.sim.teacher import teach
+
+    def recorded(path) -> dict:
+        d = json.loads(path.read_text())
+        d["metadata"].pop("wall_s")  # the wall time it took, the only thing that may differ
+        return d
+
+    args = ("crate_to_crate", 1, 5)
+    for k in (0, 1):
+        teach(*args, out=tmp_path / f"{k}.demo.json", style="fast_tremor")
+    code = (f"from handloop.sim.teacher import teach; teach('crate_to_crate', 1, 5, out={str(tmp_path / '2.demo.json')!r}, "
+            "style='fast_tremor')")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=600)
+    first = recorded(tmp_path / "0.demo.json")
+    assert recorded(tmp_path / "1.demo.json") == first and recorded(tmp_path / "2.demo.json") == first
+    a, b = (learn_file_dict(tmp_path / f"{k}.demo.json") for k in (0, 2))
+    assert a == b
+
+
+def learn_file_dict(path) -> dict:
+    """The learned segmented skill of a demonstration file, without when it was learned and from which file
+    (its path, and its hash, which covers the file's wall time)."""
+    from handloop.skills.learn import learn_file
+
+    d = learn_file(path).skill.to_dict()
+    for k in ("learned_at", "demo_path", "demo_sha256"):
+        d["provenance"].pop(k)
+    return d
