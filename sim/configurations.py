@@ -25,7 +25,7 @@ from handloop.executive.perception.layout import default_markers
 from handloop.executive.placement import check_placement
 from handloop.executive.robot_model import PANDA
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
-from handloop.executive.sink_places import places
+from handloop.executive.sink_places import Place, places
 
 TASKS: tuple[str, ...] = ("crate_to_crate", "shelf_to_crate", "box_to_box")
 SOURCE = "source"
@@ -157,8 +157,7 @@ open fingers around each (the standard 20 x 16 cm crate holds 3)."""
 MAX_OBJECTS = 9
 BLOCK_GAP = 0.005  # m: generated blocks stand at least this far apart (they never touch)
 WALL_GAP = 0.003  # m: ... and this far from the walls
-SCENE_TRIES = 400  # random poses tried per start
-SCENE_RESTARTS = 200
+SCENE_TRIES = 200  # random poses tried per block before it stands at its slot
 
 
 def block_id(k: int) -> str:
@@ -171,8 +170,8 @@ def objects_scene(config: int | None = None, n: int = 6, seed: int = 0, task: st
 
     The blocks stand at random positions and yaws (seeded by ``seed``), apart from each other and
     from the walls, and only in arrangements the open fingers can empty one block after another
-    (:func:`random_offsets`). The sink's
-    capacity is the number of its free places (:mod:`executive.sink_places`).
+    (:func:`random_offsets`); every seed gives an arrangement. The sink's capacity is the number
+    of its free places (:mod:`executive.sink_places`).
     """
     if task not in LOOP_TASKS:
         raise SceneError(f"unknown loop task {task!r}; loop tasks are {', '.join(LOOP_TASKS)}")
@@ -192,28 +191,57 @@ def objects_scene(config: int | None = None, n: int = 6, seed: int = 0, task: st
     return scene
 
 
+def slots(source: ContainerSpec, fp: GraspFootprint) -> list[Place]:
+    """The source floor's grid of slots: blocks standing at all of them at once can each be grasped.
+
+    It is the grid of places a sink of the source's size would have (:func:`executive.sink_places.places`,
+    the hand square to the floor): neighbours one block plus two margins apart across the fingers'
+    closing axis, the fingers' reach plus a margin and half a block apart along it.
+    """
+    return places(source.inner, fp, 0.0, 0.0)
+
+
 def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
     """``n`` block poses (x, y, yaw rad) on the source's floor that do not touch and can be emptied.
 
-    The blocks are set down one after another, as a person fills a crate: each at a random pose
-    apart from those already there, where the open fingers fit around it at its own yaw or turned
-    by 90 deg. Taken out in the reverse order each finds the same room again, and taking a block
-    out never takes room from another, so any order that always takes a block the fingers fit
-    around empties the crate.
+    A jittered grid, filled as a person fills a crate: ``n`` of the floor's :func:`slots` are
+    drawn (seeded), and one block after another is set down at a random pose anywhere on the
+    floor (yaw within +-45 deg) that is apart from the blocks already there, where the open
+    fingers fit around it at its own yaw or turned by 90 deg, and that leaves every slot still to
+    be filled usable (the block at the slot apart from it, the fingers at the slot clear of it).
+    When :data:`SCENE_TRIES` draws find no such pose, the block stands at its own slot, which the
+    grid's spacing keeps usable: so every seed gives ``n`` blocks, up to the number of slots.
+    Taken out in the reverse order each block finds its room again, and taking a block out never
+    takes room from another, so any order that always takes a block the fingers fit around
+    empties the crate.
     """
+    grid = slots(source, fp)
+    if n > len(grid):
+        raise SceneError(f"{n} blocks do not fit in a {source.inner[0] * 100:.0f} x {source.inner[1] * 100:.0f} cm "
+                         f"{source.kind} with room for the open fingers around each (at most {len(grid)})")
     half = np.array(source.inner[:2]) / 2
-    keep = np.hypot(*fp.size) / 2 + WALL_GAP
-    for _ in range(SCENE_RESTARTS):  # an unlucky start crowds the floor: begin again
-        poses: list[tuple[float, float, float]] = []
+    keep = np.hypot(*fp.size) / 2 + WALL_GAP  # any yaw of a block drawn this far in stays off the walls
+    todo = [grid[int(i)] for i in rng.permutation(len(grid))[:n]]
+    poses: list[tuple[float, float, float]] = []
+
+    def usable(pose: tuple[float, float, float], later: list[Place]) -> bool:
+        mine = fp.block(*pose)
+        outlines = {str(k): fp.block(*p) for k, p in enumerate(poses)}
+        if not all(g.convex_apart(mine, o, BLOCK_GAP) for o in outlines.values()):
+            return False
+        if all(grasp_blocked(fp, (pose[0], pose[1], pose[2] + turn), tuple(half), outlines) for turn in (0.0, np.pi / 2)):
+            return False
+        return all(g.convex_apart(fp.block(s.x, s.y, s.yaw), mine, BLOCK_GAP)
+                   and grasp_blocked(fp, (s.x, s.y, s.grasp_yaw), tuple(half), {"new": mine}) is None for s in later)
+
+    for k, slot in enumerate(todo):
+        later = todo[k + 1:]
         for _ in range(SCENE_TRIES):
             x, y = rng.uniform(-(half - keep), half - keep)
-            yaw = float(rng.uniform(-np.pi / 4, np.pi / 4))
-            mine = fp.block(x, y, yaw)
-            outlines = {str(k): fp.block(*p) for k, p in enumerate(poses)}
-            if not all(g.convex_apart(mine, o, BLOCK_GAP) for o in outlines.values()):
-                continue
-            if any(grasp_blocked(fp, (x, y, yaw + turn), tuple(half), outlines) is None for turn in (0.0, np.pi / 2)):
-                poses.append((float(x), float(y), yaw))
-                if len(poses) == n:
-                    return poses
-    raise SceneError(f"no arrangement of {n} blocks the gripper can empty found in {SCENE_RESTARTS} starts")
+            pose = (float(x), float(y), float(rng.uniform(-np.pi / 4, np.pi / 4)))
+            if usable(pose, later):
+                break
+        else:
+            pose = (slot.x, slot.y, slot.yaw)
+        poses.append(pose)
+    return poses

@@ -197,14 +197,41 @@ def test_generated_scenes_are_seeded_apart_and_can_be_emptied():
     assert [x.offset for x in objects_scene(8, 6, seed=4).blocks] != [x.offset for x in a.blocks]
     source = a.container("source")
     assert source.inner == LOOP_INNER and a.container("sink").capacity == 10
-    outlines = {x.id: FP.block(*x.offset) for x in a.blocks}
+    _assert_emptiable(a)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_nine_blocks_are_placed_for_every_seed(seed):
+    from handloop.sim.configurations import objects_scene
+
+    scene = objects_scene(1 + seed % 8, 9, seed=seed)
+    assert len(scene.blocks) == 9
+    assert len({x.offset for x in scene.blocks}) == 9
+    _assert_emptiable(scene)
+
+
+def test_more_blocks_than_the_floor_has_slots_are_refused_with_the_limit():
+    from handloop.sim.configurations import SOURCE, objects_scene, random_offsets
+
+    source = replace(objects_scene(1, 1).container(SOURCE), inner=(0.20, 0.16, 0.06))
+    with pytest.raises(ValueError, match=r"4 blocks do not fit in a 20 x 16 cm crate .*at most 3"):
+        random_offsets(source, FP, 4, np.random.default_rng(0))
+
+
+def _assert_emptiable(scene: Scene) -> None:
+    """Apart from each other and the walls, and some block the fingers fit around (at its yaw or
+    turned 90 deg) is always there until the source is empty."""
+    source = scene.container("source")
+    outlines = {x.id: FP.block(*x.offset) for x in scene.blocks}
     half = (source.inner[0] / 2, source.inner[1] / 2)
     assert all(np.all(np.abs(o) <= half) for o in outlines.values())
+    ids = list(outlines)
+    assert all(g.convex_apart(outlines[i], outlines[j], 0.004) for k, i in enumerate(ids) for j in ids[k + 1:])
     left = dict(outlines)
-    while left:  # some block the fingers fit around, at its yaw or turned 90 deg, is always there
-        poses = {x.id: x.offset for x in a.blocks if x.id in left}
-        free = [k for k, (x, y, yaw) in poses.items()
-                if any(grasp_blocked(FP, (x, y, yaw + t), half, {o: v for o, v in left.items() if o != k}) is None
-                       for t in (0.0, np.pi / 2))]
+    poses = {x.id: x.offset for x in scene.blocks}
+    while left:
+        free = [k for k, (x, y, yaw) in poses.items() if k in left
+                and any(grasp_blocked(FP, (x, y, yaw + t), half, {o: v for o, v in left.items() if o != k}) is None
+                        for t in (0.0, np.pi / 2))]
         assert free
         del left[free[0]]
