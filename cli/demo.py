@@ -12,7 +12,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from handloop.cli import options, reproduction
+from handloop.cli import objects_demo, options, reproduction
 from handloop.cli.errors import UsageError
 from handloop.cli.reproduction import HEADER, row, say
 from handloop.sim.configurations import CONFIGURATIONS, LOOP_TASKS, MAX_OBJECTS, TASKS
@@ -24,12 +24,14 @@ HELP = "teach, learn and reproduce a task in the sim (the main job)"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="crate_to_crate", choices=(*TASKS, "all", *LOOP_TASKS),
                         help="task kind to teach and reproduce, or 'all' three (default crate_to_crate); "
-                             "empty_crate: teach one transfer and empty a crate of --objects blocks")
-    parser.add_argument("--objects", type=int, default=6, metavar="N",
-                        help=f"empty_crate: blocks in the source, 1-{MAX_OBJECTS} (default 6), placed by --seed")
+                             "empty_crate, empty_box, empty_shelf: teach one transfer and empty the source of --objects blocks")
+    parser.add_argument("--objects", type=int, default=None, metavar="N",
+                        help=f"loop tasks: blocks in the source, 1-{MAX_OBJECTS} (default 6, or as many as the source "
+                             "holds when fewer: a box 3, the shelf 4), placed by --seed")
     parser.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the scripted teacher's human timing and tremor")
     reproduction.add_arguments(parser)
+    objects_demo.add_arguments(parser)
 
 
 def _configs(text: str) -> tuple[int, ...]:
@@ -73,9 +75,7 @@ def run(args: argparse.Namespace) -> int:
     configs = _configs(args.config)
     options.check_writable(log=args.log, video=args.video)
     if args.task in LOOP_TASKS:
-        from handloop.cli import objects_demo
-
-        if not 1 <= args.objects <= MAX_OBJECTS:
+        if args.objects is not None and not 1 <= args.objects <= MAX_OBJECTS:
             raise UsageError(f"--objects must be 1-{MAX_OBJECTS}, got {args.objects}")
         if args.video or args.unsegmented:
             raise UsageError(f"--task {args.task} runs without video, with segmented skills only")

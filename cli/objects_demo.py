@@ -1,8 +1,10 @@
-"""``handloop demo --task empty_crate``: one taught transfer, then the source emptied block by block.
+"""``handloop demo --task empty_crate|empty_box|empty_shelf``: one taught transfer, then the source
+emptied block by block.
 
-The scripted teacher demonstrates the loop task's transfer (crate_to_crate) once in configuration
-1; it is learned into the skill library, and the object loop (``trees/empty_crate.xml``) replays it
-for every block of a seeded scene in each configuration, judged block by block by physics.
+The scripted teacher demonstrates the loop task's transfer (crate_to_crate, box_to_box,
+shelf_to_crate) once in configuration 1; it is learned into the skill library, and the loop task's
+tree (``trees/<task>.xml``) replays it for every block of a seeded scene in each configuration,
+judged block by block by physics. ``--stack`` lets it set blocks on top of those in the sink.
 """
 
 from __future__ import annotations
@@ -15,6 +17,30 @@ from pathlib import Path
 from handloop.cli import reproduction
 from handloop.cli.reproduction import say
 
+STANDARD_SINK = (0.20, 0.16, 0.06)  # the standard crate: 3 places side by side
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The loop tasks' options of ``handloop demo``."""
+    parser.add_argument("--stack", default="never", choices=("never", "when_full", "always"),
+                        help="loop tasks: set blocks on top of those in the sink (two high): never (default), "
+                             "when_full (once no floor place is free), always (on top first)")
+    parser.add_argument("--small-sink", action="store_true",
+                        help="loop tasks: the sink is the standard 20 x 16 cm crate (3 places side by side) "
+                             "instead of the loop's 26 x 24 cm one")
+
+
+def default_objects(task: str) -> int:
+    """Blocks in the source when ``--objects`` is not given: 6, or fewer where the source has fewer slots."""
+    from handloop.executive.grasp_footprint import GraspFootprint
+    from handloop.executive.robot_model import PANDA
+    from handloop.sim.configurations import LOOPS, SOURCE, objects_scene, slots
+
+    scene = objects_scene(1, 1, 0, task)
+    fp = GraspFootprint(scene.blocks[0].size[:2], PANDA.max_opening)
+    return min(6, len(slots(scene.container(SOURCE), fp))) if task in LOOPS else 6
+
+
 HEADER = ("cfg  moved  judged  sim s  s/object  picks/h  ended / failures\n"
           "---  -----  ------  -----  --------  -------  ----------------")
 
@@ -24,7 +50,7 @@ def row(r) -> str:
     n = len(r.objects)
     moved = sum(o["status"] == "moved" for o in r.objects)
     per = r.duration_s / r.moved if r.moved else float("nan")
-    failures = [f"{o['object']}: {o['reason'] or o['judged']}" for o in r.objects if o["judged"] != "in sink"]
+    failures = [f"{o['object']}: {o['reason'] or o['judged']}" for o in r.objects if not o["placed"]]
     why = "; ".join(failures + r.reasons[:1]) or (r.ended or "")
     return (f"{r.config:>3}  {moved:>2}/{n:<2}  {r.moved:>2}/{n:<2}  {r.duration_s:5.1f}  {per:8.1f}  "
             f"{3600.0 / per if r.moved else 0.0:7.0f}  {why}")
@@ -46,6 +72,7 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     from handloop.skills.taught_object import taught_object
 
     transfer = LOOP_TASKS[args.task]
+    n = args.objects if args.objects is not None else default_objects(args.task)
     with tempfile.TemporaryDirectory() as tmp:
         try:
             skills = reproduction.teach_and_learn(transfer, library, args.seed, Path(tmp))
@@ -59,15 +86,18 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     reports = []
     for i, k in enumerate(configs, 1):
         log = str(Path(args.log).with_suffix("")) + f"_{args.task}_config{k}.jsonl" if args.log else None
-        r = empty_source(objects_scene(k, args.objects, args.seed, args.task), reproduction.provider(library, False),
-                         skill, taught, config=k, log_path=log, perception=args.perception)
+        scene = objects_scene(k, n, args.seed, args.task, stack=args.stack != "never",
+                              sink_inner=STANDARD_SINK if args.small_sink else None)
+        r = empty_source(scene, reproduction.provider(library, False), skill, taught, task=args.task, stack=args.stack,
+                         config=k, log_path=log, perception=args.perception)
         reports.append(r)
         say(f"run {i}/{len(configs)}: {args.task} configuration {k}: {r.moved}/{len(r.objects)} blocks in the sink"
             f" ({r.wall_s:.1f} s wall, {r.duration_s:.1f} s sim){camera_line(r.camera)}")
     if args.json:
         print(json.dumps([r.as_dict() for r in reports], indent=1))
     else:
-        print(f"\n{args.task}: {args.objects} blocks (seed {args.seed}), one {transfer} transfer taught in configuration 1"
+        stacking = "" if args.stack == "never" else f", stacking {args.stack}"
+        print(f"\n{args.task}: {n} blocks (seed {args.seed}{stacking}), one {transfer} transfer taught in configuration 1"
               f"{', blocks and containers located by the camera' if args.perception == 'camera' else ''}")
         print(HEADER)
         for r in reports:

@@ -99,7 +99,8 @@ def pick_frame(T_world_source: np.ndarray, T_source_object_now: np.ndarray, taug
 
 def place_frame(T_world_sink: np.ndarray, T_sink_place: np.ndarray, taught: TaughtObject) -> np.ndarray:
     """The frame the sink's rules run in for an object set down at ``T_sink_place``."""
-    return T_world_sink @ planar(T_sink_place) @ g.inverse(planar(taught.T_sink_object))
+    raised = g.planar(*g.planar_of(T_sink_place), float(T_sink_place[2, 3]))  # a stacked place is raised
+    return T_world_sink @ raised @ g.inverse(planar(taught.T_sink_object))
 
 
 @dataclass

@@ -12,8 +12,9 @@ drive it, all reading and writing one :class:`ObjectLoop` (the context's ``servi
   gives the choice and why the nearer ones were passed over. It fails when there is no next
   object: the source is empty, or none of the objects left can be picked (each is then given up
   on, with its reason).
-- ``FreePlace`` chooses the object's place in the sink (:mod:`executive.sink_places`); it fails
-  when no place is free: the sink is full.
+- ``FreePlace`` chooses the object's place in the sink (:mod:`executive.sink_places`): a free
+  place of the floor's grid, or, when its ``stack`` port asks for it, on top of an object lying
+  there; it fails when no place is free: the sink is full.
 - ``SkipObject`` gives up on the current object after its transfer failed twice, recording the
   failure, so the loop goes on with the next one.
 - ``LoopDone`` ends the loop: SUCCESS when it ended because the source is empty, the objects
@@ -39,7 +40,10 @@ from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, 
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Frames, GripperAction, Part, SegmentProvider
-from handloop.executive.sink_places import Place, free_places, outline_in, place_taken, places
+from handloop.executive.sink_places import STACK_MODES, Place, free_places, outline_in, place_taken, places, stack_places
+
+
+TILTED = np.radians(2.0)  # an object held tilted by more than this casts a longer shadow than it is
 
 
 @dataclass
@@ -52,13 +56,14 @@ class ObjectResult:
     t_chosen: float | None = None
     t_done: float | None = None
     place: int | None = None
+    on: str | None = None  # the object it was set on (stacking)
     reason: str = ""
 
     def as_dict(self) -> dict:
         cycle = None if self.t_chosen is None or self.t_done is None else round(self.t_done - self.t_chosen, 3)
         return {"object": self.object, "status": self.status, "attempts": self.attempts, "place": self.place,
-                "t_chosen": None if self.t_chosen is None else round(self.t_chosen, 3), "cycle_s": cycle,
-                "reason": self.reason}
+                "on": self.on, "t_chosen": None if self.t_chosen is None else round(self.t_chosen, 3),
+                "cycle_s": cycle, "reason": self.reason}
 
 
 @dataclass
@@ -73,7 +78,20 @@ class ObjectLoop:
 
     @property
     def footprint(self) -> GraspFootprint:
+        """The object and the open fingers around it, as it stands (in the source)."""
         return GraspFootprint(tuple(self.taught.size[:2]), self.taught.opening)
+
+    @property
+    def sink_footprint(self) -> GraspFootprint:
+        """The object and the fingers as it was held over the sink when taught: its shadow on the
+        floor. A block taken out of a shelf hangs tilted from the leaning hand (and tips onto a
+        face when let go), so its shadow is longer than the block; held upright it is the block."""
+        R = self.taught.T_sink_object[:3, :3]
+        tilt = g.rot_z(-float(np.arctan2(R[1, 0], R[0, 0]))) @ R
+        if np.arccos(np.clip(tilt[2, 2], -1.0, 1.0)) < TILTED:
+            return self.footprint
+        half = np.abs(tilt) @ (np.asarray(self.taught.size) / 2)
+        return GraspFootprint((2 * float(half[0]), 2 * float(half[1])), self.taught.opening)
 
     def assignment(self, obj: str | None) -> Assignment | None:
         return self.assignments.get(obj or "")
@@ -88,7 +106,7 @@ class ObjectLoop:
         """The sink's places for the taught object (its capacity in the loop)."""
         release = self.taught.release_yaw
         grasp_to_object = -self.taught.grasp_yaw
-        return places(inner, self.footprint, release, grasp_to_object)
+        return places(inner, self.sink_footprint, release, grasp_to_object)
 
     def close_current(self, ctx: Context, sink: str | None) -> None:
         """Settle the result of the object in hand: moved when the sink holds it now."""
@@ -255,37 +273,53 @@ class NextObject(_LoopNode):
 
 
 class FreePlace(_LoopNode):
-    """Chooses the place in the sink where the current object goes; fails when the sink is full."""
+    """Chooses the place in the sink where the current object goes; fails when the sink is full.
+
+    ``stack``: never (default) side by side on the floor only; when_full on top of the objects
+    lying there once no floor place is free; always on top first, on the floor when no top is free.
+    """
 
     def __init__(self, args: NodeArgs) -> None:
         super().__init__(args, "FreePlace")
 
     def tick_loop(self, loop: ObjectLoop) -> Status:
         sink, obj = self._port("sink"), self._port("object")
+        stack = self._port("stack") or "never"
+        if stack not in STACK_MODES:
+            return self._fail(f"port stack is {stack!r}; expected one of {', '.join(STACK_MODES)}")
         world = self.ctx.world
         world.container(sink)  # a KeyError, failing the node with its reason, if it is not there
         a = loop.assignment(obj)
         if a is None:
             return self._fail(f"no object chosen (object is {obj!r})")
         c = world.containers[sink]
-        fp = loop.footprint
+        fp = loop.sink_footprint
         T_sink_world = g.inverse(c.T_world)
         lying = {b: outline_in(T_sink_world, world.blocks[b].T_world, fp) for b in c.contents}
         grid = loop.places(c.spec.inner)
         full = world.is_full(sink)
-        free = [] if full else free_places(grid, fp, lying)
+        floor = [] if full else free_places(grid, fp, lying)
+        tops = [] if full or stack == "never" else stack_places(
+            grid, {b: T_sink_world @ world.blocks[b].T_world for b in c.contents}, loop.taught.size,
+            c.spec.floor_z, loop.taught.symmetry)
+        free = tops + floor if stack == "always" else floor + tops
         if not free:
             taken = {p.index: place_taken(p, fp, lying) for p in grid}
             loop.ended = (f"full({sink}) holds: {full.detail}" if full else
                           f"full({sink}) holds: no free place of {len(grid)} "
-                          f"({', '.join(f'{i} by {o}' for i, o in taken.items() if o)})")
+                          f"({', '.join(f'{i} by {o}' for i, o in taken.items() if o)})"
+                          + ("" if stack == "never" else ", and no object there to stack on"))
             loop.result(obj).status = "waiting"
             loop.current = None
             return self._fail(loop.ended)
         place = free[0]
         a.T_sink_place = place.T_sink()
-        loop.result(obj).place = place.index
-        self.feedback_message = f"{self.name}: {obj} goes to {place.describe()}, {len(free)} of {len(grid)} places free"
+        if place.on:  # the gripper setting it down there is in the sink, if above its walls
+            c.above = max(c.above, place.z + loop.taught.size[2] - c.spec.inner[2])
+        r = loop.result(obj)
+        r.place, r.on = place.index, place.on
+        self.feedback_message = (f"{self.name}: {obj} goes to {place.describe()}, {len(floor)} of {len(grid)} floor places free"
+                                 + (f", {len(tops)} tops to stack on" if stack != "never" else ""))
         return Status.SUCCESS
 
 
@@ -333,9 +367,11 @@ def object_loop_models() -> list[NodeModel]:
     obj_in = Port("object", str, "input", True, "{object}", "id of the object o_j being moved")
     obj_out = Port("object", str, "output", True, "{object}", "the chosen object o_j")
     skill = Port("skill", str, "input", True, "{skill}", "id of the learned skill (its approach is planned)")
+    stack = Port("stack", str, "input", False, "{stack}",
+                 f"stacking: {', '.join(STACK_MODES)} (unset: never; on top of another object only when asked)")
     return [
         NodeModel("NextObject", "Action", NextObject, (src, snk, obj_out, skill), NextObject.__doc__ or ""),
-        NodeModel("FreePlace", "Action", FreePlace, (snk, obj_in), FreePlace.__doc__ or ""),
+        NodeModel("FreePlace", "Action", FreePlace, (snk, obj_in, stack), FreePlace.__doc__ or ""),
         NodeModel("SkipObject", "Action", SkipObject, (obj_in,), SkipObject.__doc__ or ""),
         NodeModel("LoopDone", "Action", LoopDone, (snk,), LoopDone.__doc__ or ""),
     ]

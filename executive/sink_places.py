@@ -16,6 +16,11 @@ there nor the fingers around it would touch an object already lying in the sink 
 placed elsewhere by hand, or one that slid, takes the places it covers). Places are filled from
 the back of the sink (+x) to its front, left to right, so the hand never reaches over a block it
 has just set down towards the robot.
+
+Stacking, only when asked for (:data:`STACK_MODES`): a place on top of an object lying in the
+sink (:func:`stack_places`), at the height of its top as observed, square on it, up to
+:data:`STACK_LEVELS` objects high; the floor's spacing keeps the fingers clear of the
+neighbours there too.
 """
 
 from __future__ import annotations
@@ -29,6 +34,15 @@ from handloop.executive.grasp_footprint import MARGIN, GraspFootprint, grasp_blo
 
 
 FIT_TOLERANCE = 0.0005  # m: of the margins, this much may go to fitting one more row
+STACK_MODES = ("never", "when_full", "always")
+"""never: side by side only; when_full: on top of the lying objects once no floor place is free;
+always: on top of a lying object first, on the floor when no top is free."""
+STACK_LEVELS = 2  # objects one on another at most: a taller stack would rise above the walls
+LEVEL_TOLERANCE = 0.25  # of an object's height: how far off its level a stacked object may lie
+# A stacked place is this much above the top it goes on: the taught placedown ends a few mm above
+# the floor, and the held object must keep the planner's clearance (3 mm) from the one below (the
+# rule allows it to touch only the floor); let go, it drops the few millimetres onto it.
+STACK_CLEARANCE = 0.004  # m
 
 
 @dataclass(frozen=True)
@@ -41,13 +55,17 @@ class Place:
     y: float
     yaw: float
     grasp_yaw: float
+    z: float = 0.0  # how far above the floor the object's underside goes: the top of what it is set on
+    on: str | None = None  # the object it is set on (stacking), None on the floor
 
     def T_sink(self) -> np.ndarray:
-        """The object's planar pose in the sink frame (z = 0: the frames keep the taught height)."""
-        return g.planar(self.x, self.y, self.yaw)
+        """The object's pose in the sink frame: planar, raised by ``z`` (the frames keep the taught
+        height above it)."""
+        return g.planar(self.x, self.y, self.yaw, self.z)
 
     def describe(self) -> str:
-        return f"place {self.index} at ({self.x * 100:.1f}, {self.y * 100:.1f}) cm"
+        where = f"on {self.on}, {self.z * 100:.1f} cm up" if self.on else "on the floor"
+        return f"place {self.index} at ({self.x * 100:.1f}, {self.y * 100:.1f}) cm {where}"
 
 
 def _positions(half: float, keep: float, pitch: float) -> np.ndarray:
@@ -114,3 +132,38 @@ def free_places(all_places: list[Place], fp: GraspFootprint, lying: dict[str, np
                 margin: float = MARGIN) -> list[Place]:
     """The places no lying object takes, in filling order."""
     return [p for p in all_places if place_taken(p, fp, lying, margin) is None]
+
+
+def stack_places(grid: list[Place], objects: dict[str, np.ndarray], size: tuple[float, float, float],
+                 floor_z: float, symmetry: float, levels: int = STACK_LEVELS) -> list[Place]:
+    """Places on top of the objects lying in the sink (id -> pose in the sink frame), in filling order.
+
+    An object offers its top when it stands upright on the floor or squarely on another object,
+    nothing lies on it and fewer than ``levels`` objects stand in its stack. The place is square
+    on it (its yaw, turned by the object's ``symmetry`` to the nearest of the grid's yaw) at the
+    height of its top above the floor; the hand lets go turned as on the floor. Numbered after the
+    grid's places, nearest the grid's filling order first (the back of the sink first).
+    """
+    if not grid:
+        return []
+    h = size[2]
+    turn = grid[0].grasp_yaw - grid[0].yaw
+    order = {(p.x, p.y): p.index for p in grid}
+    tops = []
+    for oid, T in objects.items():
+        upright = abs(T[2, 2]) > np.cos(np.radians(10.0))
+        underside = T[2, 3] - h / 2 - floor_z
+        level = underside / h
+        if not upright or abs(level - round(level)) > LEVEL_TOLERANCE or round(level) + 1 >= levels:
+            continue
+        x, y, yaw = g.planar_of(T)
+        covered = any(o != oid and np.hypot(U[0, 3] - x, U[1, 3] - y) < max(size[:2]) and U[2, 3] > T[2, 3] + h / 2
+                      for o, U in objects.items())
+        if covered:
+            continue
+        yaw = float(yaw + np.round((grid[0].yaw - yaw) / symmetry) * symmetry)
+        nearest = min(order, key=lambda p: np.hypot(p[0] - x, p[1] - y))
+        tops.append((order[nearest], oid, x, y, yaw, underside + h))
+    tops.sort()
+    return [Place(len(grid) + k, float(x), float(y), yaw, yaw + turn, float(z) + STACK_CLEARANCE, oid)
+            for k, (_, oid, x, y, yaw, z) in enumerate(tops)]

@@ -135,6 +135,16 @@ class ContainerState:
     lid_angle: float | None = None
     located: bool = True
     contents: set[str] = field(default_factory=set)
+    # How far above its inner space a gripper still counts as in it: an object loop that stacks
+    # objects higher than the walls sets it (executive.object_loop.FreePlace); 0 otherwise.
+    above: float = 0.0
+
+    def holds_tcp(self, p_world: np.ndarray, margin: float) -> bool:
+        """Whether the TCP at ``p_world`` is in the inner space (grown by ``margin``, and by
+        :attr:`above` upwards)."""
+        if self.spec.contains_point(self.T_world, p_world, margin):
+            return True
+        return self.above > 0 and self.spec.contains_point(self.T_world, p_world - np.array([0.0, 0.0, self.above]), margin)
 
     @property
     def id(self) -> str:
@@ -243,7 +253,7 @@ class WorldState:
                 b.id for b in self.blocks.values()
                 if b.id != r.holding and c.spec.contains_point(c.T_world, b.T_world[:3, 3], INSIDE_MARGIN)
             }
-        r.inside = next((c.id for c in self.containers.values() if c.spec.contains_point(c.T_world, tcp, INSIDE_MARGIN)), None)
+        r.inside = next((c.id for c in self.containers.values() if c.holds_tcp(tcp, INSIDE_MARGIN)), None)
 
     def _held(self, b: BlockState, finger_contacts: dict[str, int] | None) -> bool:
         width_ok = min(b.size[:2]) - GRASP_TOLERANCE <= self.robot.gripper_width <= max(b.size[:2]) + GRASP_TOLERANCE

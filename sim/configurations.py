@@ -25,7 +25,7 @@ from handloop.executive.perception.layout import default_markers
 from handloop.executive.placement import check_placement
 from handloop.executive.robot_model import PANDA
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene, SceneError
-from handloop.executive.sink_places import Place, places
+from handloop.executive.sink_places import FIT_TOLERANCE, STACK_LEVELS, Place, places
 
 TASKS: tuple[str, ...] = ("crate_to_crate", "shelf_to_crate", "box_to_box")
 SOURCE = "source"
@@ -149,15 +149,42 @@ def parse_pose(text: str, option: str = "--source-pose") -> Pose:
 
 # --- many objects (docs/objects.md) -----------------------------------------------------------
 
-LOOP_TASKS: dict[str, str] = {"empty_crate": "crate_to_crate"}
-"""Loop task -> the task kind whose one taught transfer it repeats."""
 LOOP_INNER = (0.26, 0.24, 0.06)
 """Inner size of the loop's crates: 10 blocks of 4 cm stand side by side in it with room for the
 open fingers around each (the standard 20 x 16 cm crate holds 3)."""
+LOOP_SHELF_INNER = (0.20, 0.46, 0.14)
+"""Inner size of the loop's shelf compartment: as deep and tall as the standard one, wide enough
+for a row of 3 blocks across its front with room for the fingers and the hand (the standard 26 cm
+holds 1: the horizontal hand is 20.4 cm wide)."""
+
+
+@dataclass(frozen=True)
+class LoopTask:
+    """A loop task: the task kind whose one taught transfer it repeats, and its containers' inner
+    sizes (None: the kind's standard size, the one the transfer is taught in)."""
+
+    transfer: str
+    source_inner: tuple[float, float, float] | None
+    sink_inner: tuple[float, float, float] | None
+
+
+LOOPS: dict[str, LoopTask] = {
+    "empty_crate": LoopTask("crate_to_crate", LOOP_INNER, LOOP_INNER),
+    # A box's lid motions are taught on its size, so the loop's boxes are the standard ones.
+    "empty_box": LoopTask("box_to_box", None, None),
+    "empty_shelf": LoopTask("shelf_to_crate", LOOP_SHELF_INNER, LOOP_INNER),
+}
+LOOP_TASKS: dict[str, str] = {name: t.transfer for name, t in LOOPS.items()}
+"""Loop task -> the task kind whose one taught transfer it repeats."""
 MAX_OBJECTS = 9
 BLOCK_GAP = 0.005  # m: generated blocks stand at least this far apart (they never touch)
 WALL_GAP = 0.003  # m: ... and this far from the walls
 SCENE_TRIES = 200  # random poses tried per block before it stands at its slot
+# Blocks in a shelf stand in a row across its front, where the hand reaching in horizontally gets
+# them; they are drawn this far from the row and turned this much at most (the hand turns with them).
+ROW_JITTER = 0.01  # m
+ROW_YAW = np.radians(5.0)
+HAND_HALF_WIDTH = 0.102  # m: half the Panda hand's length across its fingers' axis (20.4 cm)
 
 
 def block_id(k: int) -> str:
@@ -165,24 +192,29 @@ def block_id(k: int) -> str:
     return f"block_{k}"
 
 
-def objects_scene(config: int | None = None, n: int = 6, seed: int = 0, task: str = "empty_crate") -> Scene:
-    """The crates of a loop task in configuration ``config`` with ``n`` blocks (1-9) in the source.
+def objects_scene(config: int | None = None, n: int = 6, seed: int = 0, task: str = "empty_crate",
+                  stack: bool = False, sink_inner: tuple[float, float, float] | None = None) -> Scene:
+    """The containers of a loop task in configuration ``config`` with ``n`` blocks (1-9) in the source.
 
     The blocks stand at random positions and yaws (seeded by ``seed``), apart from each other and
     from the walls, and only in arrangements the open fingers can empty one block after another
-    (:func:`random_offsets`); every seed gives an arrangement. The sink's capacity is the number
-    of its free places (:mod:`executive.sink_places`).
+    (:func:`random_offsets`); every seed gives an arrangement, up to the source's slots. The
+    sink's capacity is the number of its places (:mod:`executive.sink_places`), times
+    :data:`~executive.sink_places.STACK_LEVELS` when ``stack``ing is allowed. ``sink_inner``
+    replaces the loop task's sink size (e.g. the standard crate's, to fill it by stacking).
     """
-    if task not in LOOP_TASKS:
-        raise SceneError(f"unknown loop task {task!r}; loop tasks are {', '.join(LOOP_TASKS)}")
+    if task not in LOOPS:
+        raise SceneError(f"unknown loop task {task!r}; loop tasks are {', '.join(LOOPS)}")
     if not 1 <= int(n) <= MAX_OBJECTS:
         raise SceneError(f"--objects must be 1-{MAX_OBJECTS}, got {n}")
-    base = scene_for(LOOP_TASKS[task], config)
+    loop = LOOPS[task]
+    base = scene_for(loop.transfer, config)
     size = base.blocks[0].size
     fp = GraspFootprint(size[:2], PANDA.max_opening)
-    source, sink = (replace(c, inner=LOOP_INNER) for c in (base.container(SOURCE), base.container(SINK)))
-    sink = replace(sink, capacity=len(places(sink.inner, fp, 0.0, 0.0)))
-    source = replace(source, capacity=int(n))
+    source, sink = base.container(SOURCE), base.container(SINK)
+    source = replace(source, inner=loop.source_inner or source.inner, capacity=int(n))
+    sink = replace(sink, inner=sink_inner or loop.sink_inner or sink.inner)
+    sink = replace(sink, capacity=len(places(sink.inner, fp, 0.0, 0.0)) * (STACK_LEVELS if stack else 1))
     source, sink = (replace(c, markers=default_markers(c, first)) for c, first in ((source, SOURCE_FIRST_MARKER), (sink, SINK_FIRST_MARKER)))
     offsets = random_offsets(source, fp, int(n), np.random.default_rng(seed))
     blocks = [BlockSpec(block_id(k + 1), size=size, inside=SOURCE, offset=o) for k, o in enumerate(offsets)]
@@ -196,9 +228,18 @@ def slots(source: ContainerSpec, fp: GraspFootprint) -> list[Place]:
 
     It is the grid of places a sink of the source's size would have (:func:`executive.sink_places.places`,
     the hand square to the floor): neighbours one block plus two margins apart across the fingers'
-    closing axis, the fingers' reach plus a margin and half a block apart along it.
+    closing axis, the fingers' reach plus a margin and half a block apart along it. A kind entered
+    from the front (a shelf) has one row of them, across its front where its block stands.
     """
-    return places(source.inner, fp, 0.0, 0.0)
+    kind = container_kind(source.kind)
+    if kind.entry == "above":
+        return places(source.inner, fp, 0.0, 0.0)
+    row_depth = max(fp.size) + 2 * MARGIN + 2 * FIT_TOLERANCE  # one place deep
+    # The hand reaching in horizontally is wider than the open fingers: it keeps its half width
+    # (plus the margin) from the side walls, which a row that much narrower leaves it.
+    narrower = 2 * max(0.0, HAND_HALF_WIDTH - fp.reach())
+    row = places((row_depth, source.inner[1] - narrower, source.inner[2]), fp, 0.0, 0.0)
+    return [replace(p, x=p.x + kind.block_offset[0]) for p in row]
 
 
 def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.random.Generator) -> list[tuple[float, float, float]]:
@@ -221,6 +262,14 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
                          f"{source.kind} with room for the open fingers around each (at most {len(grid)})")
     half = np.array(source.inner[:2]) / 2
     keep = np.hypot(*fp.size) / 2 + WALL_GAP  # any yaw of a block drawn this far in stays off the walls
+    kind = container_kind(source.kind)
+    if kind.entry == "above":  # anywhere, any yaw; the hand may come down turned by 90 deg
+        lo, hi, max_yaw, hand_turns = -(half - keep), half - keep, np.pi / 4, (0.0, np.pi / 2)
+    else:  # in the row across the front, turned a little; the hand comes in from the front
+        row = kind.block_offset[0]
+        side = half[1] - max(keep, HAND_HALF_WIDTH + MARGIN)  # the hand's half width off the side walls
+        lo, hi = np.array([row - ROW_JITTER, -side]), np.array([row + ROW_JITTER, side])
+        max_yaw, hand_turns = ROW_YAW, (0.0,)
     todo = [grid[int(i)] for i in rng.permutation(len(grid))[:n]]
     poses: list[tuple[float, float, float]] = []
 
@@ -229,7 +278,7 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
         outlines = {str(k): fp.block(*p) for k, p in enumerate(poses)}
         if not all(g.convex_apart(mine, o, BLOCK_GAP) for o in outlines.values()):
             return False
-        if all(grasp_blocked(fp, (pose[0], pose[1], pose[2] + turn), tuple(half), outlines) for turn in (0.0, np.pi / 2)):
+        if all(grasp_blocked(fp, (pose[0], pose[1], pose[2] + turn), tuple(half), outlines) for turn in hand_turns):
             return False
         return all(g.convex_apart(fp.block(s.x, s.y, s.yaw), mine, BLOCK_GAP)
                    and grasp_blocked(fp, (s.x, s.y, s.grasp_yaw), tuple(half), {"new": mine}) is None for s in later)
@@ -237,8 +286,8 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
     for k, slot in enumerate(todo):
         later = todo[k + 1:]
         for _ in range(SCENE_TRIES):
-            x, y = rng.uniform(-(half - keep), half - keep)
-            pose = (float(x), float(y), float(rng.uniform(-np.pi / 4, np.pi / 4)))
+            x, y = rng.uniform(lo, hi)
+            pose = (float(x), float(y), float(rng.uniform(-max_yaw, max_yaw)))
             if usable(pose, later):
                 break
         else:

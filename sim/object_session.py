@@ -1,14 +1,16 @@
-"""An object loop in the sim: empty the source crate with one taught transfer, judged by physics.
+"""An object loop in the sim: empty the source with one taught transfer, judged by physics.
 
-The sim's half around :func:`handloop.executive.task.run_task` for ``trees/empty_crate.xml``: the
-scene with its blocks built in MuJoCo, the sim robot and clock, every block located from physics
-at every tick (``perception="truth"``) or, with ``perception="camera"``, the containers and the
-blocks located from rendered camera images at the start of every cycle (the tree's Observe; the
-blocks' poses measured against physics each time, :class:`ObjectErrors`), the object loop
-(:class:`executive.object_loop.ObjectLoop`) as the run's service,
-and afterwards the judge, block by block: a moved block must be at rest inside the sink, on its
-floor (never on another block), and out of the gripper, and no contact of the run may have been
-one no step allows.
+The sim's half around :func:`handloop.executive.task.run_task` for a loop tree
+(``trees/empty_crate.xml``, ``empty_box.xml``, ``empty_shelf.xml``): the scene with its blocks
+built in MuJoCo, the sim robot and clock, every block located from physics at every tick
+(``perception="truth"``) or, with ``perception="camera"``, the containers and the blocks located
+from rendered camera images at the start of every cycle (the tree's Observe; the blocks' poses
+measured against physics each time, :class:`ObjectErrors`), the object loop
+(:class:`executive.object_loop.ObjectLoop`) as the run's service, and afterwards the judge, block
+by block: a moved block must be at rest inside the sink, on its floor (never on another block,
+unless the loop stacked it there when asked: then upright and square on that block), and out of
+the gripper; a box's lids must be closed again, and no contact of the run may have been one no
+step allows.
 """
 
 from __future__ import annotations
@@ -29,12 +31,15 @@ from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.task import RATE_HZ, TaskReport, run_task
 from handloop.sim.configurations import SINK, SOURCE
-from handloop.sim.judge import BLOCK_REST_ROLES, Collision, collisions, judge
+from handloop.sim.configurations import LOOP_TASKS
+from handloop.sim.judge import BLOCK_REST_ROLES, REST_SPEED, REST_SPIN, VOLUME_MARGIN, Collision, collisions, judge
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimClock, SimRobot
 
 SETTLE_S = 0.3  # let the blocks come to rest before the judge looks
 ON_FLOOR = 0.004  # m: a block's underside this close to the sink floor lies on it, not on another block
+UPRIGHT = np.radians(10.0)  # a stacked block tilted more than this has fallen off (or leans)
+SQUARE_ON = 0.01  # m: a stacked block's centre this close (horizontally) to its base's stands on it
 
 
 @dataclass
@@ -95,10 +100,13 @@ def camera_services(scene: Scene, sim, seed: int = 0) -> tuple[dict, ObjectError
     return {"perception": perception_source(scene, sim, seed=seed), "object_perception": errors}, errors
 
 
-def resting(c: Collision, scene: Scene) -> bool:
+def resting(c: Collision, scene: Scene, stacked: frozenset[frozenset[str]] = frozenset()) -> bool:
     """Whether a contact is a block standing on (or leaning at) the floor or a wall of the source or
-    the sink: the single-transfer judge allows it only in the steps around its one block, but in a
-    loop the other blocks stand there throughout."""
+    the sink, or a block standing on the one the loop stacked it on (``stacked``: the pairs): the
+    single-transfer judge allows it only in the steps around its one block, but in a loop the
+    other blocks stand there throughout."""
+    if frozenset((c.a, c.b)) in stacked:
+        return True
     blocks = {b.id for b in scene.blocks}
     if c.a not in blocks:
         return False
@@ -106,18 +114,50 @@ def resting(c: Collision, scene: Scene) -> bool:
     return c.b in rest
 
 
-def judge_block(sim, scene: Scene, block: str, intervals: list) -> list[str]:
+def _underside(T: np.ndarray, size) -> float:
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(size) / 2
+    return float((corners @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+
+
+def judge_block(sim, scene: Scene, block: str, intervals: list, task: str = "crate_to_crate") -> list[str]:
     """Why ``block`` is not properly placed in the sink (empty: it is), collisions left out."""
-    v = judge(sim, "empty_crate", scene, contacts_log=[], step_of_time=intervals, block=block)
+    v = judge(sim, task, scene, contacts_log=[], step_of_time=intervals, block=block)
     reasons = list(v.reasons)
     sink = scene.container(SINK)
     T_sink = observe(sim).containers[SINK]
-    R = v.block_pose[:3, :3]
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * np.asarray(scene.block(block).size) / 2
-    lowest = float((corners @ R.T + v.block_pose[:3, 3])[:, 2].min())
+    lowest = _underside(v.block_pose, scene.block(block).size)
     floor = float((T_sink @ np.array([0.0, 0.0, sink.floor_z, 1.0]))[2])
     if not reasons and lowest - floor > ON_FLOOR:
         reasons.append(f"{block} does not lie on the floor of {SINK} (underside {(lowest - floor) * 1000:.0f} mm above it: on another block?)")
+    return reasons
+
+
+def judge_stacked(sim, scene: Scene, block: str, base: str) -> list[str]:
+    """Why ``block``, stacked on ``base``, does not stand on it in the sink (empty: it does).
+
+    At rest, out of the gripper, upright, its centre over the base's and its underside on the
+    base's top, and within the sink's footprint (a stack may rise above the walls).
+    """
+    obs = observe(sim)
+    T, U = obs.blocks[block], obs.blocks[base]
+    size = scene.block(block).size
+    reasons = []
+    lin, ang = obs.block_speeds[block]
+    if lin > REST_SPEED or ang > REST_SPIN:
+        reasons.append(f"{block} is not at rest ({lin * 1000:.1f} mm/s, {ang:.2f} rad/s)")
+    if obs.finger_contacts.get(block):
+        reasons.append(f"gripper not empty: {', '.join(obs.finger_contacts[block])} still touch {block}")
+    tilt = float(np.arccos(np.clip(abs(T[2, 2]), -1.0, 1.0)))
+    if tilt > UPRIGHT:
+        reasons.append(f"{block} has fallen: tilted {np.degrees(tilt):.0f} deg")
+    off = float(np.hypot(*(T[:2, 3] - U[:2, 3])))
+    gap = _underside(T, size) - (U[2, 3] + scene.block(base).size[2] / 2)
+    if off > SQUARE_ON or abs(gap) > ON_FLOOR:
+        reasons.append(f"{block} does not stand on {base} (centre {off * 1000:.0f} mm beside it, underside {gap * 1000:.0f} mm from its top)")
+    T_sink_block = np.linalg.inv(obs.containers[SINK]) @ T
+    sink = scene.container(SINK)
+    if np.any(np.abs(T_sink_block[:2, 3]) + max(size[:2]) / 2 > np.asarray(sink.inner[:2]) / 2 + VOLUME_MARGIN):
+        reasons.append(f"{block} is not over the floor of {SINK}")
     return reasons
 
 
@@ -127,13 +167,16 @@ def empty_source(
     skill: str,
     taught: TaughtObject,
     *,
+    task: str = "empty_crate",
+    stack: str = "never",
     config: int | None = None,
     log_path: str | Path | None = None,
-    timeout_s: float = 600.0,
+    timeout_s: float = 900.0,
     planner: WorldStepPlanner | None = None,
     perception: str = "truth",
 ) -> LoopReport:
-    """Run ``trees/empty_crate.xml`` against a fresh sim of ``scene`` until the loop ends; judge every block.
+    """Run the loop tree of ``task`` (``trees/<task>.xml``) against a fresh sim of ``scene`` until
+    the loop ends, stacking as ``stack`` says (the tree's ``stack`` key); judge every block.
 
     ``perception`` is ``truth`` (containers and blocks from physics every tick) or ``camera``
     (both only from rendered images, at every cycle's Observe; the gripper's finger contacts are
@@ -158,23 +201,27 @@ def empty_source(
             obs.containers, obs.blocks = {}, {}  # poses come only from the Observe node's camera estimates
         return obs
 
-    ran = run_task(trees.path("empty_crate"), sim, clock, sensors, OpenBeforeApproach(segments, loop),
-                   planner or WorldStepPlanner(), scene=scene, inputs={"source": SOURCE, "sink": SINK, "skill": skill},
+    inputs = {"source": SOURCE, "sink": SINK, "skill": skill, **({"stack": stack} if stack != "never" else {})}
+    ran = run_task(trees.path(task), sim, clock, sensors, OpenBeforeApproach(segments, loop),
+                   planner or WorldStepPlanner(), scene=scene, inputs=inputs,
                    services=services, containers_known=use_truth, rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path)
     clock.sleep_until(clock.now() + SETTLE_S)
     intervals = [(r.t_start, r.t_end, r.name) for r in ran.records]
-    found = [c for c in collisions(sim.contact_log.events, scene, intervals, SOURCE, SINK) if not resting(c, scene)]
+    stacked = frozenset(frozenset((r.object, r.on)) for r in loop.results.values() if r.on)
+    found = [c for c in collisions(sim.contact_log.events, scene, intervals, SOURCE, SINK) if not resting(c, scene, stacked)]
     objects, moved = [], 0
     for b in scene.blocks:
         result = loop.result(b.id).as_dict()
-        why = judge_block(sim, scene, b.id, intervals)
-        result["judged"] = "in sink" if not why else "; ".join(why)
+        on = result["on"] if result["status"] == "moved" else None
+        why = judge_stacked(sim, scene, b.id, on) if on else judge_block(sim, scene, b.id, intervals, LOOP_TASKS[task])
+        result["judged"] = ("on " + on if on else "in sink") if not why else "; ".join(why)
+        result["placed"] = not why
         moved += not why
         objects.append(result)
     fields = {f.name: getattr(ran, f.name) for f in dataclasses.fields(TaskReport)}
     reasons = list(ran.reasons) + [f"collision {c.a} - {c.b} during {c.step or 'no step'} at t={c.t_start:.3f} s ({c.force:.1f} N)"
                                    for c in found]
-    fields |= {"task": "empty_crate", "success": ran.success and moved == len(scene.blocks) and not found,
+    fields |= {"task": task, "success": ran.success and moved == len(scene.blocks) and not found,
                "reasons": reasons, "wall_s": round(time.perf_counter() - wall0, 2)}
     return LoopReport(**fields, config=config, objects=objects, moved=moved, ended=loop.ended,
                       camera=errors.summary() if errors is not None else None,

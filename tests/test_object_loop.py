@@ -11,8 +11,9 @@ from handloop import trees
 from handloop.executive import geometry as g
 from handloop.executive.context import Context
 from handloop.executive.grasp_footprint import GraspFootprint, grasp_blocked
-from handloop.executive.object_frames import OBJECTS, TaughtObject, grasp_yaws, step_frames
-from handloop.executive.object_loop import NextObject, ObjectLoop, OpenBeforeApproach
+from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, grasp_yaws, step_frames
+from handloop.executive.object_loop import FreePlace, NextObject, ObjectLoop, OpenBeforeApproach
+from py_trees.common import Status
 from handloop.executive.registry import NodeArgs
 from handloop.executive.rules import Roles
 from handloop.executive.scene import BlockSpec, ContainerSpec, Scene
@@ -31,9 +32,9 @@ class LoopCell:
     """A source with several blocks and a sink on the stand-in; blocks stick to closed fingers."""
 
     def __init__(self, offsets: dict[str, tuple[float, float, float]], sink_capacity: int = 10,
-                 slips: frozenset[str] = frozenset()) -> None:
+                 slips: frozenset[str] = frozenset(), sink_inner: tuple[float, float, float] = INNER) -> None:
         self.source = ContainerSpec("crate_a", "crate", (0.5, -0.28, 0.0), inner=INNER, capacity=len(offsets))
-        self.sink = ContainerSpec("crate_b", "crate", (0.5, 0.28, 0.0), inner=INNER, capacity=sink_capacity)
+        self.sink = ContainerSpec("crate_b", "crate", (0.5, 0.28, 0.0), inner=sink_inner, capacity=sink_capacity)
         blocks = [BlockSpec(b, inside=self.source.id, offset=o) for b, o in offsets.items()]
         self.scene = Scene([self.source, self.sink], blocks)
         self.poses = {b.id: self.source.T_world @ b.T_container(self.source) for b in blocks}
@@ -64,10 +65,10 @@ class LoopCell:
         contacts = {b: 2 if self.held and self.held[0] == b else 0 for b in self.poses}
         return Observation(self.clock.now(), self.robot.q, w, T_tcp, blocks=dict(self.poses), finger_contacts=contacts)
 
-    def run(self):
+    def run(self, **inputs: str):
         return run_task(trees.path("empty_crate"), self.robot, self.clock, self.observe,
                         OpenBeforeApproach(self.segments, self.loop), self.planner,
-                        scene=self.scene, inputs={"source": "crate_a", "sink": "crate_b", "skill": "s1"},
+                        scene=self.scene, inputs={"source": "crate_a", "sink": "crate_b", "skill": "s1", **inputs},
                         services={OBJECTS: self.loop}, rate_hz=50.0, timeout_s=600.0)
 
 
@@ -86,6 +87,66 @@ def test_the_loop_moves_every_block_side_by_side_and_ends_when_the_source_is_emp
     assert all(np.linalg.norm(a - b) > 0.045 for i, a in enumerate(xy) for b in xy[i + 1:])
     assert all(cell.sink.contains_point(cell.sink.T_world, T[:3, 3]) for T in cell.poses.values())
     assert sorted(r["place"] for r in results) == [0, 1, 2]
+
+
+def _in_sink(cell: LoopCell) -> dict[str, np.ndarray]:
+    return {b: g.inverse(cell.sink.T_world) @ T for b, T in cell.poses.items()}
+
+
+# Four blocks the fingers fit around in the loop's source (slots of its grid), for a sink of three places.
+FOUR = {"block_1": (-0.104, 0.046, 0.0), "block_2": (0.0, 0.046, 0.0), "block_3": (0.104, 0.046, 0.0),
+        "block_4": (0.0, -0.046, 0.0)}
+STANDARD = (0.20, 0.16, 0.06)  # the standard crate: one row of three places
+
+
+def test_nothing_is_stacked_unless_asked_even_when_the_floor_is_full():
+    cell = LoopCell(FOUR, sink_capacity=6, sink_inner=STANDARD)
+    report = cell.run()
+    assert report.success, report.reasons
+    assert cell.loop.ended.startswith("full(crate_b) holds: no free place of 3")
+    results = cell.loop.summary()["results"]
+    assert sorted(r["status"] for r in results) == ["moved", "moved", "moved", "waiting"]
+    assert all(r["on"] is None for r in results)
+    assert max(T[2, 3] for T in _in_sink(cell).values() if cell.sink.contains_point(np.eye(4), T[:3, 3])) < cell.sink.floor_z + 0.03
+
+
+def test_stacking_when_full_puts_the_next_block_on_top_once_the_floor_is_full():
+    cell = LoopCell(FOUR, sink_capacity=6, sink_inner=STANDARD)
+    report = cell.run(stack="when_full")
+    assert report.success, report.reasons
+    assert cell.loop.ended.startswith("empty(crate_a) holds")
+    results = {r["object"]: r for r in cell.loop.summary()["results"]}
+    assert all(r["status"] == "moved" for r in results.values())
+    last = max(results.values(), key=lambda r: r["t_chosen"])
+    assert last["on"] is not None and sum(r["on"] is not None for r in results.values()) == 1
+    poses = _in_sink(cell)
+    top, base = poses[last["object"]], poses[last["on"]]
+    assert np.hypot(*(top[:2, 3] - base[:2, 3])) < 0.005  # square on it
+    assert top[2, 3] - base[2, 3] == pytest.approx(0.044, abs=0.002)  # one block (and the clearance) higher
+
+
+def test_stacking_always_builds_stacks_two_high_then_uses_the_floor():
+    cell = LoopCell({"block_1": (-0.08, 0.02, 0.0), "block_2": (0.0, -0.03, 0.3), "block_3": (0.08, 0.02, -0.2)})
+    report = cell.run(stack="always")
+    assert report.success, report.reasons
+    results = sorted(cell.loop.summary()["results"], key=lambda r: r["t_chosen"])
+    assert [r["on"] for r in results] == [None, results[0]["object"], None]
+    assert [r["place"] for r in results] == [0, 10, 1]  # stack places are numbered after the floor's 10
+    z = {b: T[2, 3] for b, T in _in_sink(cell).items()}
+    assert z[results[1]["object"]] - z[results[0]["object"]] == pytest.approx(0.044, abs=0.002)
+
+
+def test_an_unknown_stack_mode_fails_free_place_naming_the_modes():
+    cell = LoopCell({"block_1": (-0.08, 0.02, 0.0)})
+    world = WorldState(cell.scene, cell.robot.q)
+    world.update(cell.observe())
+    ctx = Context(world, cell.robot, cell.clock, cell.observe)
+    ctx.services[OBJECTS] = cell.loop
+    cell.loop.assignments["block_1"] = Assignment("block_1", 0.0)
+    node = FreePlace(NodeArgs("", {"sink": Literal("crate_b"), "object": Literal("block_1"), "stack": Literal("sideways")}, [], ctx))
+    node.tick_once()
+    assert node.status == Status.FAILURE
+    assert node.feedback_message == "FreePlace: port stack is 'sideways'; expected one of never, when_full, always"
 
 
 def test_next_object_skips_an_object_that_cannot_be_reached():
@@ -153,8 +214,6 @@ def test_frames_map_the_taught_grasp_to_the_chosen_object_and_place():
     assert np.allclose(step_frames(ctx, "approach", roles).T_world_source, cell.source.T_world)  # nothing chosen yet
     yaw = grasp_yaws(TAUGHT, 0.4)[0]
     assert yaw == pytest.approx(0.4)
-    from handloop.executive.object_frames import Assignment
-
     place = places(INNER, FP, 0.0, 0.0)[3]
     loop.assignments["block_1"] = Assignment("block_1", yaw, place.T_sink())
     f = step_frames(ctx, "approach", roles)
@@ -235,3 +294,14 @@ def _assert_emptiable(scene: Scene) -> None:
                         for t in (0.0, np.pi / 2))]
         assert free
         del left[free[0]]
+
+
+def test_a_gripper_above_the_walls_counts_as_in_the_sink_only_as_high_as_the_loop_stacks():
+    cell = LoopCell({"block_1": (-0.08, 0.02, 0.0)})
+    world = WorldState(cell.scene, cell.robot.q)
+    c = world.containers["crate_b"]
+    rim = c.T_world @ np.array([0.0, 0.0, c.spec.floor_z + c.spec.inner[2] + 0.025, 1.0])
+    assert not c.holds_tcp(rim[:3], 0.01)
+    c.above = 0.024  # a stack two blocks high rises 2.4 cm above these walls
+    assert c.holds_tcp(rim[:3], 0.01)
+    assert not c.holds_tcp(rim[:3] + [0.0, 0.0, 0.02], 0.01)
