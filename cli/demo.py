@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "empty_crate, empty_box, empty_shelf: teach one transfer and empty the source of --objects blocks")
     parser.add_argument("--objects", type=int, default=None, metavar="N",
                         help=f"loop tasks: blocks in the source, 1-{MAX_OBJECTS} (default 6, or as many as the source "
-                             "holds when fewer: a box 3, the shelf 4), placed by --seed")
+                             "holds when fewer: a box 3, the shelf 3), placed by --seed")
     parser.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the scripted teacher's human timing and tremor")
     reproduction.add_arguments(parser)
