@@ -68,18 +68,25 @@ class Place:
         return f"place {self.index} at ({self.x * 100:.1f}, {self.y * 100:.1f}) cm {where}"
 
 
-def _positions(half: float, keep: float, pitch: float) -> np.ndarray:
-    """Centres spaced ``pitch`` apart, symmetric about 0, each at least ``keep`` inside ``half``."""
+def _positions(half: float, keep: float, pitch: float, spread: bool = False) -> np.ndarray:
+    """Centres spaced ``pitch`` apart, symmetric about 0, each at least ``keep`` inside ``half``.
+
+    ``spread``: the room left over is shared out equally between the gaps and the two ends, so
+    no neighbour and no wall is at exactly the least distance (the source's slots: blocks that
+    settled a hair off them must still be graspable).
+    """
     room = half - keep
     if room < 0:
         return np.zeros(0)
     # Half a millimetre of tolerance: a block taught a hair off square must not cost a row.
     n = int(np.floor((2 * room + FIT_TOLERANCE) / pitch)) + 1
+    if spread:
+        pitch += max(0.0, 2 * room - (n - 1) * pitch) / (n + 1)
     return (np.arange(n) - (n - 1) / 2) * pitch
 
 
 def _grid(floor_half: tuple[float, float], fp: GraspFootprint, grasp_yaw: float, object_yaw: float,
-          margin: float) -> list[Place]:
+          margin: float, spread: bool = False) -> list[Place]:
     """The places with the hand turned to ``grasp_yaw`` (a multiple of 90 deg in the sink frame)."""
     across_x = abs(np.sin(grasp_yaw)) > 0.5  # the closing axis (the grasp frame's y) lies along the sink's x
     R = np.array([[np.cos(object_yaw), -np.sin(object_yaw)], [np.sin(object_yaw), np.cos(object_yaw)]])
@@ -87,26 +94,27 @@ def _grid(floor_half: tuple[float, float], fp: GraspFootprint, grasp_yaw: float,
     closing, other = (0, 1) if across_x else (1, 0)
     pitch_c = fp.reach() + margin + extent[closing]
     pitch_o = 2 * extent[other] + 2 * margin
-    along = {closing: _positions(floor_half[closing], fp.reach() + margin, pitch_c),
-             other: _positions(floor_half[other], extent[other] + margin, pitch_o)}
+    along = {closing: _positions(floor_half[closing], fp.reach() + margin, pitch_c, spread),
+             other: _positions(floor_half[other], extent[other] + margin, pitch_o, spread)}
     xs, ys = along[0][::-1], along[1]  # from the back (+x) to the front, then left to right
     return [Place(i, float(x), float(y), object_yaw, grasp_yaw)
             for i, (x, y) in enumerate((x, y) for x in xs for y in ys)]
 
 
 def places(inner: tuple[float, float, float], fp: GraspFootprint, taught_grasp_yaw: float,
-           grasp_to_object_yaw: float, margin: float = MARGIN) -> list[Place]:
+           grasp_to_object_yaw: float, margin: float = MARGIN, spread: bool = False) -> list[Place]:
     """Every place of the sink's grid (its capacity is their number).
 
     ``taught_grasp_yaw``: the hand's yaw in the sink frame when it let go in the demonstration;
-    ``grasp_to_object_yaw``: the object's yaw relative to the hand (as it was grasped).
+    ``grasp_to_object_yaw``: the object's yaw relative to the hand (as it was grasped);
+    ``spread``: share the room left over between the places and the walls (:func:`_positions`).
     """
     floor_half = (inner[0] / 2, inner[1] / 2)
     snapped = float(np.round(taught_grasp_yaw / (np.pi / 2)) * (np.pi / 2))
     best: list[Place] = []
     for turn in (0.0, np.pi / 2):  # as taught first: a turned block is only taken when it fits more
         yaw = snapped + turn
-        grid = _grid(floor_half, fp, yaw, yaw + grasp_to_object_yaw, margin)
+        grid = _grid(floor_half, fp, yaw, yaw + grasp_to_object_yaw, margin, spread)
         if len(grid) > len(best):
             best = grid
     return best

@@ -180,6 +180,9 @@ MAX_OBJECTS = 9
 BLOCK_GAP = 0.005  # m: generated blocks stand at least this far apart (they never touch)
 WALL_GAP = 0.003  # m: ... and this far from the walls
 SCENE_TRIES = 200  # random poses tried per block before it stands at its slot
+# The scene's fingers-fit checks keep this much more than the loop's margin: blocks settle a
+# fraction of a millimetre off where they were set down, and must still be graspable then.
+SCENE_SLACK = 0.001  # m
 # Blocks in a shelf stand in a row across its front, where the hand reaching in horizontally gets
 # them; they are drawn this far from the row and turned this much at most (the hand turns with them).
 ROW_JITTER = 0.01  # m
@@ -233,12 +236,12 @@ def slots(source: ContainerSpec, fp: GraspFootprint) -> list[Place]:
     """
     kind = container_kind(source.kind)
     if kind.entry == "above":
-        return places(source.inner, fp, 0.0, 0.0)
+        return places(source.inner, fp, 0.0, 0.0, spread=True)
     row_depth = max(fp.size) + 2 * MARGIN + 2 * FIT_TOLERANCE  # one place deep
     # The hand reaching in horizontally is wider than the open fingers: it keeps its half width
     # (plus the margin) from the side walls, which a row that much narrower leaves it.
     narrower = 2 * max(0.0, HAND_HALF_WIDTH - fp.reach())
-    row = places((row_depth, source.inner[1] - narrower, source.inner[2]), fp, 0.0, 0.0)
+    row = places((row_depth, source.inner[1] - narrower, source.inner[2]), fp, 0.0, 0.0, spread=True)
     return [replace(p, x=p.x + kind.block_offset[0]) for p in row]
 
 
@@ -272,16 +275,17 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
         max_yaw, hand_turns = ROW_YAW, (0.0,)
     todo = [grid[int(i)] for i in rng.permutation(len(grid))[:n]]
     poses: list[tuple[float, float, float]] = []
+    margin = MARGIN + SCENE_SLACK
 
     def usable(pose: tuple[float, float, float], later: list[Place]) -> bool:
         mine = fp.block(*pose)
         outlines = {str(k): fp.block(*p) for k, p in enumerate(poses)}
         if not all(g.convex_apart(mine, o, BLOCK_GAP) for o in outlines.values()):
             return False
-        if all(grasp_blocked(fp, (pose[0], pose[1], pose[2] + turn), tuple(half), outlines) for turn in hand_turns):
+        if all(grasp_blocked(fp, (pose[0], pose[1], pose[2] + turn), tuple(half), outlines, margin) for turn in hand_turns):
             return False
         return all(g.convex_apart(fp.block(s.x, s.y, s.yaw), mine, BLOCK_GAP)
-                   and grasp_blocked(fp, (s.x, s.y, s.grasp_yaw), tuple(half), {"new": mine}) is None for s in later)
+                   and grasp_blocked(fp, (s.x, s.y, s.grasp_yaw), tuple(half), {"new": mine}, margin) is None for s in later)
 
     for k, slot in enumerate(todo):
         later = todo[k + 1:]
