@@ -37,7 +37,7 @@ FIT_TOLERANCE = 0.0005  # m: of the margins, this much may go to fitting one mor
 STACK_MODES = ("never", "when_full", "always")
 """never: side by side only; when_full: on top of the lying objects once no floor place is free;
 always: on top of a lying object first, on the floor when no top is free."""
-STACK_LEVELS = 2  # objects one on another at most: a taller stack would rise above the walls
+STACK_LEVELS = 2  # objects one on another at most (two 4 cm blocks already rise 2 cm above 6 cm walls)
 LEVEL_TOLERANCE = 0.25  # of an object's height: how far off its level a stacked object may lie
 # A stacked place is this much above the top it goes on: the taught placedown ends a few mm above
 # the floor, and the held object must keep the planner's clearance (3 mm) from the one below (the
@@ -94,8 +94,10 @@ def _grid(floor_half: tuple[float, float], fp: GraspFootprint, grasp_yaw: float,
     closing, other = (0, 1) if across_x else (1, 0)
     pitch_c = fp.reach() + margin + extent[closing]
     pitch_o = 2 * extent[other] + 2 * margin
+    # Spread only along the closing axis: across it a neighbour is two margins off the block and
+    # farther off its narrower fingers.
     along = {closing: _positions(floor_half[closing], fp.reach() + margin, pitch_c, spread),
-             other: _positions(floor_half[other], extent[other] + margin, pitch_o, spread)}
+             other: _positions(floor_half[other], extent[other] + margin, pitch_o)}
     xs, ys = along[0][::-1], along[1]  # from the back (+x) to the front, then left to right
     return [Place(i, float(x), float(y), object_yaw, grasp_yaw)
             for i, (x, y) in enumerate((x, y) for x in xs for y in ys)]
@@ -107,7 +109,8 @@ def places(inner: tuple[float, float, float], fp: GraspFootprint, taught_grasp_y
 
     ``taught_grasp_yaw``: the hand's yaw in the sink frame when it let go in the demonstration;
     ``grasp_to_object_yaw``: the object's yaw relative to the hand (as it was grasped);
-    ``spread``: share the room left over between the places and the walls (:func:`_positions`).
+    ``spread``: share the room left over along the fingers' closing axis between the places and
+    the walls (:func:`_positions`).
     """
     floor_half = (inner[0] / 2, inner[1] / 2)
     snapped = float(np.round(taught_grasp_yaw / (np.pi / 2)) * (np.pi / 2))
