@@ -73,6 +73,8 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
 
     transfer = LOOP_TASKS[args.task]
     n = args.objects if args.objects is not None else default_objects(args.task)
+    sink_inner = STANDARD_SINK if args.small_sink else None
+    objects_scene(configs[0], n, args.seed, args.task, args.stack != "never", sink_inner)  # refused before teaching
     with tempfile.TemporaryDirectory() as tmp:
         try:
             skills = reproduction.teach_and_learn(transfer, library, args.seed, Path(tmp))
@@ -86,8 +88,7 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     reports = []
     for i, k in enumerate(configs, 1):
         log = str(Path(args.log).with_suffix("")) + f"_{args.task}_config{k}.jsonl" if args.log else None
-        scene = objects_scene(k, n, args.seed, args.task, stack=args.stack != "never",
-                              sink_inner=STANDARD_SINK if args.small_sink else None)
+        scene = objects_scene(k, n, args.seed, args.task, stack=args.stack != "never", sink_inner=sink_inner)
         r = empty_source(scene, reproduction.provider(library, False), skill, taught, task=args.task, stack=args.stack,
                          config=k, log_path=log, perception=args.perception)
         reports.append(r)

@@ -10,7 +10,7 @@ import pytest
 from handloop import trees
 from handloop.executive import geometry as g
 from handloop.executive.context import Context
-from handloop.executive.grasp_footprint import GraspFootprint, grasp_blocked
+from handloop.executive.grasp_footprint import MARGIN, GraspFootprint, grasp_blocked
 from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, grasp_yaws, step_frames
 from handloop.executive.object_loop import FreePlace, NextObject, ObjectLoop, OpenBeforeApproach
 from py_trees.common import Status
@@ -279,7 +279,8 @@ def test_more_blocks_than_the_floor_has_slots_are_refused_with_the_limit():
 
 def _assert_emptiable(scene: Scene) -> None:
     """Apart from each other and the walls, and some block the fingers fit around (at its yaw or
-    turned 90 deg) is always there until the source is empty."""
+    turned 90 deg) is always there until the source is empty, with half a millimetre to spare
+    beyond the loop's margin (blocks settle a hair off where they were set down)."""
     source = scene.container("source")
     outlines = {x.id: FP.block(*x.offset) for x in scene.blocks}
     half = (source.inner[0] / 2, source.inner[1] / 2)
@@ -290,7 +291,7 @@ def _assert_emptiable(scene: Scene) -> None:
     poses = {x.id: x.offset for x in scene.blocks}
     while left:
         free = [k for k, (x, y, yaw) in poses.items() if k in left
-                and any(grasp_blocked(FP, (x, y, yaw + t), half, {o: v for o, v in left.items() if o != k}) is None
+                and any(grasp_blocked(FP, (x, y, yaw + t), half, {o: v for o, v in left.items() if o != k}, MARGIN + 0.0005) is None
                         for t in (0.0, np.pi / 2))]
         assert free
         del left[free[0]]
