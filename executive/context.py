@@ -27,6 +27,9 @@ class StepPlan:
     repairs: list[str] = field(default_factory=list)  # what a repair changed to make it plan (executive.motion.repair)
     q_end: np.ndarray | None = None  # where the plan ends, and the planning scene after it:
     scene: Any = None  # what the next rule can be planned from ahead (executive.plan_ahead)
+    # A blended chain (executive.blending): per rule of the chain, (step, time into the plan's
+    # last trajectory at which that rule ends, joints there). Empty: the plan is this step's alone.
+    legs: list[tuple[str, float, np.ndarray]] = field(default_factory=list)
 
 
 class StepPlanner(Protocol):
@@ -81,6 +84,7 @@ class Context:
     hold: Callable[[], bool] | None = None  # True while no new step may begin (a supervisor's pause)
     worker: Any = None  # executive.plan_worker.PlanWorker: steps plan off the tick; None: inside it
     ahead: Any = None  # executive.plan_ahead.PlanAhead: the next rule planned while this one runs
+    blending: Any = None  # executive.blending.Blending: chained rules run on without a stop; None: never
 
     def held(self) -> bool:
         """Whether a step that is about to begin must wait (the run is paused between steps)."""

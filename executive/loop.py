@@ -86,6 +86,10 @@ class TickLoop:
                 self.ctx.refresh()
                 self.root.tick_once()
                 status = self.root.status
+                blending = self.ctx.blending
+                if blending is not None and blending.unclaimed() is not None:
+                    # A blended motion no step carried on (a pause, another node ticked next): stop it.
+                    self.ctx.stop_robot()
                 if self.log is not None:
                     self.log.record(self.root, clock.now(), self.ctx.world)
                 work = time.perf_counter() - w0

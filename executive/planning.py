@@ -14,6 +14,7 @@ import numpy as np
 from handloop.executive import geometry as g
 from handloop.executive.context import StepPlan
 from handloop.executive.motion.allowed import allowed_contacts
+from handloop.executive.motion.blend import Leg, plan_blended
 from handloop.executive.motion.collision import HeldObject, PlanningScene
 from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.motion.planner import TrajectoryPlanner
@@ -60,6 +61,20 @@ class WorldStepPlanner:
         p = self.planner.plan(step, parts, q_start, scene, allowed)
         # The deviation from the taught path is computed when read; only logs and benchmarks need it.
         return StepPlan(p.items, p.ms.get("total", 0.0), dict(p.ms), list(p.repairs), p.q_end, p.scene)
+
+    @property
+    def blends(self) -> bool:
+        """Whether chained rules are blended (executive.blending): only when re-timed (``--speed``);
+        at the taught speed every rule keeps the demonstration's own timing, which rests at its ends."""
+        return self.planner.speed != 1.0
+
+    def plan_blend(self, legs: list[tuple[str, list[Part], Roles]], q_start: np.ndarray, scene: PlanningScene) -> StepPlan:
+        """Plan rules ``legs`` (step, parts, roles) as one motion (:mod:`executive.motion.blend`)."""
+        chain = [Leg(step, parts, allowed_contacts(step, roles.source or "", roles.sink or "", roles.object))
+                 for step, parts, roles in legs]
+        b = plan_blended(self.planner, chain, q_start, scene)
+        return StepPlan(b.items, b.ms["total"], dict(b.ms), [], b.q_end, b.scene,
+                        legs=[(leg.step, t, q) for leg, t, q in zip(chain, b.junctions, b.q_junctions)])
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """The TCP pose at joints ``q`` (where a rule planned ahead starts)."""

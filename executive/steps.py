@@ -20,20 +20,21 @@ timeout, a cancel). An error while stopping is added to the step's record, never
 from __future__ import annotations
 
 from concurrent.futures import Future
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 import py_trees
 from py_trees.common import Status
 
 from handloop.executive import causes
+from handloop.executive.blending import GRACE_S, Handover
 from handloop.executive.context import Context, StepRecord
 from handloop.executive.object_frames import frames_repair, step_frames
 from handloop.executive.plan_worker import snapshot
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.robot import NO_COMMAND, Action, JointTrajectory
 from handloop.executive.rules import RULES, Roles, Rule, first_unmet
-from handloop.executive.segment import Frames, GripperAction, NoSegment
+from handloop.executive.segment import CartesianPath, Frames, GripperAction, NoSegment, Part
 from handloop.executive.watchdog import SentPart, time_limit
 
 
@@ -71,6 +72,11 @@ class StepNode(py_trees.behaviour.Behaviour):
         self._job: Future | None = None  # the planning job in the worker (executive.plan_worker)
         self._job_ahead = False  # whether it was prepared ahead (executive.plan_ahead)
         self._fresh: Any = None  # plans from the world observed now: a result, or a job in the worker
+        # Blending (executive.blending): when this step's part of its last trajectory ends (s into
+        # it; None: at its end), and the rest of the chain the trajectory carries on into.
+        self._until: float | None = None
+        self._rest: list[tuple[str, float, np.ndarray]] = []
+        self._blend_note = ""  # why the chain was planned rule by rule instead, if it was
 
     # --- helpers -------------------------------------------------------------------------
     def _port(self, name: str) -> Any:
@@ -93,6 +99,7 @@ class StepNode(py_trees.behaviour.Behaviour):
 
     def initialise(self) -> None:
         self._items, self._index, self._failure, self._sent, self._cause = [], 0, None, None, ""
+        self._until, self._rest, self._blend_note = None, [], ""
         self._drop_job()
         self._t_start = self.ctx.clock.now()
         self._plan_ms = 0.0
@@ -110,6 +117,10 @@ class StepNode(py_trees.behaviour.Behaviour):
         self._t_start = self.ctx.clock.now()
         rule = self.rule
         roles = self._roles()
+        blending = self.ctx.blending
+        handover = blending.claim(self) if blending is not None else None
+        if handover is not None:  # the robot already runs on into this rule: failing here must stop it
+            self._sent = handover.sent
         missing = [r for r in rule.needs if getattr(roles, r) in (None, "")]
         if missing:
             return self._fail(f"port {', '.join(missing)} not set")
@@ -125,19 +136,17 @@ class StepNode(py_trees.behaviour.Behaviour):
         unknown = [c for c in (roles.source, roles.sink) if c and c not in world.containers]
         if unknown:
             return self._fail(f"no container {unknown[0]!r} in the world (have: {', '.join(world.containers)})")
-        skill = self._port("skill")
-        frames = step_frames(self.ctx, self.step, roles)  # mapped to the chosen object in an object loop
+        if handover is not None:
+            return self._carry_on(handover)
         planner = self.ctx.planner
 
         def fresh() -> tuple[str, Any] | Future:
             """Parts from the observed world (here, on the tick's thread: a skill library need not be
             thread-safe), then the plan: at once without a worker, else a job in it."""
             w = self.ctx.world if self.ctx.worker is None else snapshot(self.ctx.world)
-            got = self._parts(skill, frames, w.robot.T_world_tcp)
-            if got[0] == "fail" or self.ctx.worker is None:
-                return self._plan(got, w.robot.q, lambda parts: planner.plan_step(self.step, parts, w.robot.q, w, roles))
-            return self.ctx.worker.submit(
-                lambda: self._plan(got, w.robot.q, lambda parts: planner.plan_step(self.step, parts, w.robot.q, w, roles)))
+            job = self._planning_job(w.robot.q, w.robot.T_world_tcp,
+                            lambda parts: planner.plan_step(self.step, parts, w.robot.q, w, roles), lambda: planner.scene_of(w))
+            return job() if self.ctx.worker is None else self.ctx.worker.submit(job)
 
         self._fresh = fresh
         ahead = self.ctx.ahead
@@ -149,6 +158,57 @@ class StepNode(py_trees.behaviour.Behaviour):
         # Off the tick: the worker plans; update() is RUNNING meanwhile.
         self._job, self._job_ahead = job, prepared is not None
         self.feedback_message = f"{self.step}: planning" + (" (prepared ahead)" if self._job_ahead else "")
+
+    def _planning_job(self, q: np.ndarray, tcp: np.ndarray, alone: Callable[[list[Part]], Any],
+             scene: Callable[[], Any]) -> Callable[[], tuple[str, Any]]:
+        """This step's planning job from joints ``q`` and TCP pose ``tcp``: the parts are rolled out
+        here (on the tick's thread), the job plans them (inline or in the worker, never raising).
+
+        When the rules after this one blend into it (:mod:`executive.blending`), their parts are
+        rolled out too, each from where the one before ends, and the job plans the chain as one
+        motion in ``scene()``; if that cannot be planned it plans this step ``alone(parts)``.
+        """
+        q = np.asarray(q, float).copy()
+        parts = self._parts(self._port("skill"), step_frames(self.ctx, self.step, self._roles()), tcp)
+        legs = self._blend_legs(parts[1]) if parts[0] == "parts" else []
+        planner = self.ctx.planner
+
+        def job() -> tuple[str, Any]:
+            if legs:
+                chain = [(self.step, parts[1], self._roles())] + [(n.step, p, n._roles()) for n, p in legs]
+                got = self._plan(("parts", chain), q, lambda ch: planner.plan_blend(ch, q, scene()))
+                if got[0] == "plan":
+                    return got
+                self._blend_note = f"not blended ({got[1][0]})"
+            return self._plan(parts, q, alone)
+        return job
+
+    def _blend_legs(self, parts: list[Part]) -> list[tuple["StepNode", list[Part]]]:
+        """The steps this one blends into, each with its parts rolled out from where the previous
+        rule's path ends; empty when none (no chain, the planner does not blend, a rollout failed)."""
+        blending, planner = self.ctx.blending, self.ctx.planner
+        if blending is None or not getattr(planner, "blends", False):
+            return []
+        legs: list[tuple[StepNode, list[Part]]] = []
+        for node in blending.chain(self):
+            paths = [p for p in (legs[-1][1] if legs else parts) if isinstance(p, CartesianPath)]
+            if not paths:
+                break
+            got = node._parts(node._port("skill"), step_frames(self.ctx, node.step, node._roles()), paths[-1].T[-1])
+            if got[0] == "fail":
+                break
+            legs.append((node, got[1]))
+        return legs
+
+    def _carry_on(self, handover: Handover) -> None:
+        """Follow the blended command the step before handed over, to this rule's junction."""
+        legs = handover.legs
+        self._items, self._index = [handover.trajectory], 0
+        self._until, self._rest = (legs[0][1] if len(legs) > 1 else None), legs[1:]
+        self._chain = [("via", handover.q_from.copy()), ("via", legs[0][2].copy())]
+        repaired = frames_repair(self.ctx, self.step)
+        self.feedback_message = f"{self.step}: blended, carrying on with {handover.sent.name}" + (
+            f"; repaired: {repaired}" if repaired else "")
 
     def _parts(self, skill: str, frames: Frames, tcp: np.ndarray) -> tuple[str, Any]:
         """The step's parts from TCP pose ``tcp``: ("parts", parts), else ("fail", why)."""
@@ -173,19 +233,18 @@ class StepNode(py_trees.behaviour.Behaviour):
         return "plan", (plan, np.asarray(q, float).copy())
 
     def _prepare_next(self, plan) -> None:
-        """Have the step after this one planned from this plan's end while this one runs."""
+        """Have the step after this plan's last rule (this one, or the last of a blended chain)
+        planned from the plan's end while it runs."""
         ahead, planner, worker = self.ctx.ahead, self.ctx.planner, self.ctx.worker
-        nxt = ahead.successor(self) if ahead is not None and worker is not None else None
+        legs = getattr(plan, "legs", None) or []
+        last = self.ctx.blending.chain(self)[len(legs) - 2] if len(legs) > 1 else self
+        nxt = ahead.successor(last) if ahead is not None and worker is not None else None
         q, scene = getattr(plan, "q_end", None), getattr(plan, "scene", None)
         if nxt is None or q is None or scene is None:
             return
         roles = nxt._roles()
-        frames = step_frames(self.ctx, nxt.step, roles)
-        parts = nxt._parts(nxt._port("skill"), frames, planner.fk(q))  # rolled out here, planned in the worker
-        if parts[0] == "fail":
-            return  # the step finds out itself when it starts
-        ahead.prepare(nxt, q, scene, worker.submit(
-            lambda: nxt._plan(parts, q, lambda ps: planner.plan_from(nxt.step, ps, q, scene, roles))))
+        job = nxt._planning_job(q, planner.fk(q), lambda ps: planner.plan_from(nxt.step, ps, q, scene, roles), lambda: scene)
+        ahead.prepare(nxt, q, scene, worker.submit(job))  # rolled out here, planned in the worker
 
     def _planned(self, result: tuple[str, Any]) -> None:
         """Take a planning job's result: fail the step, or send the plan's first item."""
@@ -195,10 +254,16 @@ class StepNode(py_trees.behaviour.Behaviour):
         plan, q_start = value
         self._plan_ms = plan.plan_ms
         self._items = plan.items
-        self._chain = joint_chain(q_start, plan.items)
+        legs = getattr(plan, "legs", None) or []
+        if legs:  # the last trajectory runs on into the next rules: this one ends at the first junction
+            self._until, self._rest = legs[0][1], legs[1:]
+            self._chain = joint_chain(q_start, plan.items[:-1]) + [("via", legs[0][2].copy())]
+        else:
+            self._chain = joint_chain(q_start, plan.items)
         repairs = [r for r in (frames_repair(self.ctx, self.step), *(getattr(plan, "repairs", None) or [])) if r]
-        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms" + (
-            f"; repaired: {'; '.join(repairs)}" if repairs else "")
+        blended = f", blended into {', '.join(s for s, _, _ in legs[1:])}" if legs else ""
+        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms{blended}" + (
+            f"; repaired: {'; '.join(repairs)}" if repairs else "") + (f"; {self._blend_note}" if self._blend_note else "")
         if self._items and self._send():
             self._prepare_next(plan)
 
@@ -262,6 +327,8 @@ class StepNode(py_trees.behaviour.Behaviour):
                 self._fail(f"{_describe(item)} failed: {status.message or 'robot reported failure'}",
                            causes.GRASP_LOST if lost else causes.OTHER)
                 return Status.FAILURE
+            if self._until is not None and self._index == len(self._items) - 1:
+                return self._junction(state, sent)
             if state is not Action.SUCCEEDED:  # running, or a status still about another command
                 if sent.overdue(self.ctx.clock.now()):
                     self._fail(sent.overdue_message())
@@ -272,16 +339,43 @@ class StepNode(py_trees.behaviour.Behaviour):
             self._index += 1
             if self._index < len(self._items):
                 return Status.RUNNING if self._send() else Status.FAILURE
+        return self._end_state()
+
+    def _end_state(self, where: str = "") -> Status:
+        """SUCCESS if the end state B holds in the observed world, else the step fails."""
         try:
             unmet = first_unmet(self.rule.B, self.ctx.world, self._roles())
         except KeyError as e:
             self._fail(str(e.args[0]))
             return Status.FAILURE
         if unmet is not None:
-            self._fail(f"end state {unmet.statement} does not hold: {unmet.detail}", causes.of_unmet(unmet.statement))
+            self._fail(f"end state {unmet.statement} does not hold{where}: {unmet.detail}", causes.of_unmet(unmet.statement))
             return Status.FAILURE
         self.feedback_message = f"{self.step}: done"
         return Status.SUCCESS
+
+    def _junction(self, state: Action | None, sent: SentPart) -> Status:
+        """A blended step: RUNNING until the trajectory passes its junction, then B (checked again
+        for up to ``GRACE_S``), then the command is handed over to the next rule's step."""
+        now = self.ctx.clock.now()
+        late = now - sent.t_sent - (self._until or 0.0)
+        if state is None or late < 0.0:  # not there yet (or the robot has not taken the command up yet)
+            if sent.overdue(now):
+                self._fail(sent.overdue_message())
+                return Status.FAILURE
+            return Status.RUNNING
+        blending = self.ctx.blending
+        try:
+            pending = first_unmet(self.rule.B, self.ctx.world, self._roles()) is not None
+        except KeyError:
+            pending = False  # _end_state reports it
+        if late < GRACE_S and pending:
+            return Status.RUNNING  # the arm may lag the plan's clock a little
+        status = self._end_state(" at the blend point")
+        if status is Status.SUCCESS:
+            nodes = blending.chain(self)
+            blending.hand_over(Handover(nodes[0], sent, self._items[-1], self._chain[-1][1], self._rest))
+        return status
 
     def _drop_job(self) -> None:
         """Forget a planning job still running (halted, restarted): its plan is never sent."""

@@ -24,6 +24,7 @@ from handloop.executive.feasibility import check_tree
 from handloop.executive.log import TransitionLog
 from handloop.executive.loop import TickLoop
 from handloop.executive.registry import Registry
+from handloop.executive.blending import Blending
 from handloop.executive.plan_ahead import PlanAhead
 from handloop.executive.plan_worker import PlanWorker
 from handloop.executive.robot import Clock, Robot
@@ -151,10 +152,12 @@ def run_task(
             world.set_located(cid, False)
     ctx.refresh()
     built = load_tree(tree, registry or default_registry(), ctx, inputs=dict(inputs))
-    if ctx.worker is not None and hasattr(planner, "plan_from"):
-        from handloop.executive.steps import step_nodes
+    from handloop.executive.steps import step_nodes
 
+    if ctx.worker is not None and hasattr(planner, "plan_from"):
         ctx.ahead = PlanAhead(step_nodes(built.root))
+    if getattr(planner, "blends", False):
+        ctx.blending = Blending(step_nodes(built.root))
     # Every rule planned before the first moves; with the camera the containers are located by the
     # tree's Observe node, so only the steps' own checks remain.
     feasible = check_tree(built.root, ctx, inputs) if containers_known else None
