@@ -261,7 +261,10 @@ class NextObject(_LoopNode):
         try:
             frames = step_frames(ctx, "approach", roles)
             parts = ctx.segments.parts(self._port("skill"), "approach", frames, ctx.world.robot.T_world_tcp)
-            ctx.planner.plan_step("approach", parts, ctx.world.robot.q, ctx.world, roles)
+            def plan():
+                return ctx.planner.plan_step("approach", parts, ctx.world.robot.q, ctx.world, roles)
+
+            plan() if ctx.worker is None else ctx.worker.run(plan)  # never beside a job in the worker
         except Exception as e:  # any refusal means: not this object, not now
             return str(e) or type(e).__name__
         finally:

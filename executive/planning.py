@@ -51,6 +51,7 @@ class WorldStepPlanner:
         ``speed``: its pace (1: as taught, ``math.inf``: as fast as the limits allow, :mod:`executive.motion.pace`)."""
         self.planner = planner or TrajectoryPlanner(clearance=CLEARANCE, panda=ArmKinematics(robot), repair=JoinRepair(),
                                                     speed=speed)
+        self._tick_kinematics: ArmKinematics | None = None
 
     def plan_step(self, step: str, parts: list[Part], q_start: np.ndarray, world: WorldState, roles: Roles) -> StepPlan:
         return self.plan_from(step, parts, q_start, planning_scene(world), roles)
@@ -77,8 +78,14 @@ class WorldStepPlanner:
                         legs=[(leg.step, t, q) for leg, t, q in zip(chain, b.junctions, b.q_junctions)])
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """The TCP pose at joints ``q`` (where a rule planned ahead starts)."""
-        return self.planner.panda.fk(q)
+        """The TCP pose at joints ``q`` (where a rule planned ahead starts).
+
+        Asked on the tick's thread while the worker may plan: with kinematics of its own (one
+        pinocchio ``Data`` is not thread-safe, :class:`~executive.motion.kinematics.ArmKinematics`).
+        """
+        if self._tick_kinematics is None:
+            self._tick_kinematics = ArmKinematics(self.planner.panda.robot)
+        return self._tick_kinematics.fk(q)
 
     def scene_of(self, world: WorldState) -> PlanningScene:
         return planning_scene(world)

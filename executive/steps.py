@@ -145,7 +145,8 @@ class StepNode(py_trees.behaviour.Behaviour):
             thread-safe), then the plan: at once without a worker, else a job in it."""
             w = self.ctx.world if self.ctx.worker is None else snapshot(self.ctx.world)
             job = self._planning_job(w.robot.q, w.robot.T_world_tcp,
-                            lambda parts: planner.plan_step(self.step, parts, w.robot.q, w, roles), lambda: planner.scene_of(w))
+                                     lambda parts: planner.plan_step(self.step, parts, w.robot.q, w, roles),
+                                     lambda: planner.scene_of(w))
             return job() if self.ctx.worker is None else self.ctx.worker.submit(job)
 
         self._fresh = fresh
@@ -160,7 +161,7 @@ class StepNode(py_trees.behaviour.Behaviour):
         self.feedback_message = f"{self.step}: planning" + (" (prepared ahead)" if self._job_ahead else "")
 
     def _planning_job(self, q: np.ndarray, tcp: np.ndarray, alone: Callable[[list[Part]], Any],
-             scene: Callable[[], Any]) -> Callable[[], tuple[str, Any]]:
+                      scene: Callable[[], Any]) -> Callable[[], tuple[str, Any]]:
         """This step's planning job from joints ``q`` and TCP pose ``tcp``: the parts are rolled out
         here (on the tick's thread), the job plans them (inline or in the worker, never raising).
 

@@ -19,12 +19,12 @@ import numpy as np
 from py_trees.common import Status
 
 from handloop.executive import causes
+from handloop.executive.blending import Blending
 from handloop.executive.context import Context, StepPlanner, StepRecord
 from handloop.executive.feasibility import check_tree
 from handloop.executive.log import TransitionLog
 from handloop.executive.loop import TickLoop
 from handloop.executive.registry import Registry
-from handloop.executive.blending import Blending
 from handloop.executive.plan_ahead import PlanAhead
 from handloop.executive.plan_worker import PlanWorker
 from handloop.executive.robot import Clock, Robot
@@ -133,10 +133,10 @@ def run_task(
         hold: while it returns True no new step begins (a pause between steps,
             :attr:`executive.context.Context.hold`).
         plan_in_worker: steps plan in a worker thread while the tree keeps ticking, and the next
-            rule ahead (:mod:`executive.plan_worker`, :mod:`executive.plan_ahead`). Off by default
-            for now: on the wall clock it is what keeps the tick short, but the zenoh end-to-end
-            tests have not been run green with it yet (docs/speed.md). A lock-step clock (the sim)
-            waits for the tick, so planning inside it costs no robot time there.
+            rule ahead (:mod:`executive.plan_worker`, :mod:`executive.plan_ahead`). Off by default:
+            on the wall clock it is what keeps the tick short, but a zenoh end-to-end test still
+            failed once with it on (docs/speed.md). A lock-step clock (the sim) waits for the
+            tick, so planning inside it costs no robot time there (and keeps a run reproducible).
     """
     from handloop.executive.nodes import default_registry
     from handloop.executive.trees import load_tree

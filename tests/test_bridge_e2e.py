@@ -91,13 +91,16 @@ def test_killing_the_executive_mid_segment_brings_the_arm_to_rest(library):
             watch = StateWatch(session)
             with _run(library, port) as run:
                 wait_for(watch.moving, 150.0, "the arm to move under the executive", every=0.002)
+                killed = len(watch.states)
                 run.kill()  # no clean-up, no last words: the heartbeat just stops
             time.sleep(1.5)
             states = [s for _, s in watch.states]
         finally:
             session.close()
         stop(serve)
-    tripped = next(i for i in range(1, len(states)) if states[i - 1].executive_ok and not states[i].executive_ok)
+    # The trip the kill caused: on a loaded machine an executive starved of the processor for
+    # 200 ms may trip the watchdog before (the arm at rest then, it takes motion again after).
+    tripped = next(i for i in range(max(killed, 1), len(states)) if states[i - 1].executive_ok and not states[i].executive_ok)
     last_beat = states[tripped].stamp - states[tripped].heartbeat_age  # on the sim's clock
     after = states[tripped:]
     rest = next(i for i in range(len(after)) if all(max(map(abs, s.dq)) < 0.01 for s in after[i:]))

@@ -202,3 +202,28 @@ def test_the_prediction_check_names_what_differs():
     slipped = HeldObject("block_1", held.half, np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.003], [0, 0, 0, 1.0]]))
     assert "block_1 sits in the grip 3.0 mm" in mismatch(q, scene, q, PlanningScene([box], slipped, 0.04))
     assert "obstacles changed: block_2" in mismatch(q, scene, q, PlanningScene([box, BoxPart("block_2", (0.02,) * 3, np.eye(4), "block")], held, 0.04))
+
+
+# --- one thread plans ----------------------------------------------------------------------------
+
+def test_the_tick_threads_forward_kinematics_does_not_race_the_workers():
+    from handloop.executive.planning import WorldStepPlanner
+
+    planner = WorldStepPlanner()
+    rng = np.random.default_rng(3)
+    qs = [rng.uniform(-1.0, 1.0, 7) for _ in range(2)]
+    expected = [planner.planner.panda.fk(q) for q in qs]
+    bad: list[int] = []
+
+    def worker_side() -> None:  # what a planning job does with the planner's own kinematics
+        for _ in range(3000):
+            if not np.allclose(planner.planner.panda.fk(qs[0]), expected[0]):
+                bad.append(0)
+
+    t = threading.Thread(target=worker_side)
+    t.start()
+    for _ in range(3000):  # what the tick's thread asks while the job runs (plan_ahead)
+        if not np.allclose(planner.fk(qs[1]), expected[1]):
+            bad.append(1)
+    t.join()
+    assert bad == []
