@@ -289,6 +289,10 @@ def test_the_detector_refines_in_the_part_of_the_image_around_the_markers_to_the
     for d, w in zip(contour, whole):
         assert w is not None and edge[d.id].edge_refined
         assert np.array_equal(edge[d.id].corners, w)
-    x0, y0 = 100, 60
+    # The part starts well inside the image but short of every marker (the surveyed references
+    # lie near the image's edges) by more than the refinement's sampling reach.
+    lo = np.min([d.corners.reshape(4, 2).min(axis=0) for d in contour], axis=0)
+    x0, y0 = int(lo[0]) // 2, int(lo[1]) // 2
+    assert x0 >= 20 or y0 >= 20
     part = refine_all(img[y0:, x0:].astype(np.float32), [d.corners for d in contour], origin=(x0, y0))
     assert all(np.array_equal(p, w) for p, w in zip(part, whole))
