@@ -41,9 +41,11 @@ from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Frames, GripperAction, Part, SegmentProvider
 from handloop.executive.sink_places import STACK_MODES, Place, free_places, outline_in, place_taken, places, stack_places
+from handloop.executive.trail import Trail
 
 
 TILTED = np.radians(2.0)  # an object held tilted by more than this casts a longer shadow than it is
+GIVEN_UP = ("skipped", "not pickable", "dropped")  # an object with one of these results is not chosen again
 
 
 @dataclass
@@ -51,19 +53,23 @@ class ObjectResult:
     """What became of one object of the loop, for the run's report."""
 
     object: str
-    status: str = "waiting"  # waiting | moving | moved | skipped | not pickable
+    status: str = "waiting"  # waiting | moving | moved | skipped | not pickable | dropped
     attempts: int = 0
     t_chosen: float | None = None
     t_done: float | None = None
     place: int | None = None
     on: str | None = None  # the object it was set on (stacking)
     reason: str = ""
+    lies: str | None = None  # where it was last found: a container's id, "gripper", or "outside" (both containers)
+    failures: list[str] = field(default_factory=list)  # per failed attempt: the step and its unmet condition
+    recovery: list[str] = field(default_factory=list)  # what was done after each (executive.recovery)
 
     def as_dict(self) -> dict:
         cycle = None if self.t_chosen is None or self.t_done is None else round(self.t_done - self.t_chosen, 3)
         return {"object": self.object, "status": self.status, "attempts": self.attempts, "place": self.place,
                 "on": self.on, "t_chosen": None if self.t_chosen is None else round(self.t_chosen, 3),
-                "cycle_s": cycle, "reason": self.reason}
+                "cycle_s": cycle, "reason": self.reason, "lies": self.lies, "failures": list(self.failures),
+                "recovery": list(self.recovery)}
 
 
 @dataclass
@@ -75,6 +81,7 @@ class ObjectLoop:
     results: dict[str, ObjectResult] = field(default_factory=dict)
     ended: str | None = None  # why the loop ended, once NextObject or FreePlace found it done
     current: str | None = None
+    trail: Trail = field(default_factory=Trail)  # the way the current attempt came (executive.trail)
 
     @property
     def footprint(self) -> GraspFootprint:
@@ -100,7 +107,7 @@ class ObjectLoop:
         return self.results.setdefault(obj, ObjectResult(obj))
 
     def given_up(self) -> set[str]:
-        return {o for o, r in self.results.items() if r.status in ("skipped", "not pickable")}
+        return {o for o, r in self.results.items() if r.status in GIVEN_UP}
 
     def places(self, inner: tuple[float, float, float]) -> list[Place]:
         """The sink's places for the taught object (its capacity in the loop)."""
@@ -115,7 +122,7 @@ class ObjectLoop:
             return
         r = self.result(obj)
         if r.status == "moving" and sink and obj in ctx.world.containers[sink].contents:
-            r.status, r.t_done, r.attempts = "moved", ctx.clock.now(), attempts(ctx, r)
+            r.status, r.t_done, r.attempts, r.lies = "moved", ctx.clock.now(), attempts(ctx, r), sink
 
     def summary(self) -> dict:
         rs = list(self.results.values())
@@ -123,13 +130,15 @@ class ObjectLoop:
                 "results": [r.as_dict() for r in rs]}
 
 
-class OpenBeforeApproach:
-    """A segment provider that opens the fingers to the taught width before every approach.
+class LoopSegments:
+    """The object loop's segment provider: the learned parts, with the fingers opened before every
+    approach, and each step's parts kept as the way the transfer came (:attr:`ObjectLoop.trail`).
 
     In a single transfer the fingers are open when approach starts (the demonstration's state).
     In a loop they may not be: after a grasp that closed on nothing (the object slipped), the
     retry's approach and the next object's would come down with closed fingers onto the object.
     Opening first restores the taught state; on open fingers it costs one gripper command.
+    The trail is what a recovery retraces (:mod:`executive.recovery`).
     """
 
     def __init__(self, inner: SegmentProvider, loop: ObjectLoop) -> None:
@@ -138,6 +147,7 @@ class OpenBeforeApproach:
 
     def parts(self, skill: str, step: str, frames: Frames, tcp_now: np.ndarray) -> list[Part]:
         parts = self.inner.parts(skill, step, frames, tcp_now)
+        self.loop.trail.record(step, parts)
         if step != "approach":
             return parts
         return [GripperAction("approach.open", "open", self.loop.taught.opening), *parts]
@@ -146,6 +156,18 @@ class OpenBeforeApproach:
 def attempts(ctx: Context, r: ObjectResult) -> int:
     """How many times the object's transfer was started (approaches since it was chosen)."""
     return sum(1 for rec in ctx.records if rec.name == "approach" and rec.t_start >= (r.t_chosen or 0.0))
+
+
+def lies(world, obj: str) -> str:
+    """Where ``obj`` is now, as the world observes it: in the gripper, in a container (its id), on
+    the "table" (outside every container, resting on the table top, z = 0), or "outside" (else)."""
+    if world.robot.holding == obj:
+        return "gripper"
+    inside = next((cid for cid, c in world.containers.items() if obj in c.contents), None)
+    if inside is not None:
+        return inside
+    b = world.blocks[obj]
+    return "table" if b.T_world[2, 3] < max(b.size) else "outside"
 
 
 def _loop(ctx: Context) -> ObjectLoop:
@@ -181,6 +203,9 @@ class _LoopNode(py_trees.behaviour.Behaviour):
         raise NotImplementedError
 
 
+LoopNode = _LoopNode  # the base of the loop's nodes, for those of the recovery (executive.recovery)
+
+
 def _entry_distance(world, source: str, obj: str) -> float:
     """Distance of an object from the middle of the source's front edge (where a hand comes in)."""
     c = world.containers[source]
@@ -209,7 +234,7 @@ class NextObject(_LoopNode):
         candidates = sorted(world.containers[source].contents - given_up, key=lambda o: _entry_distance(world, source, o))
         passed: list[str] = []
         for obj in candidates:
-            why, yaw = self._pickable(loop, source, sink, obj)
+            why, yaw = pickable(self.ctx, loop, Roles(source, sink, obj), self._port("skill"))
             if why is None:
                 loop.assignments[obj] = Assignment(obj, yaw)
                 loop.current = obj
@@ -228,51 +253,54 @@ class NextObject(_LoopNode):
         loop.ended = f"no object left in {source} can be picked ({'; '.join(passed)})"
         return self._fail(loop.ended)
 
-    def _pickable(self, loop: ObjectLoop, source: str, sink: str | None, obj: str) -> tuple[str | None, float]:
-        """(None, grasp yaw) for the first yaw whose fingers fit and whose approach plans, else (why, 0)."""
-        world = self.ctx.world
-        c = world.containers[source]
-        T_source_world = g.inverse(c.T_world)
-        fp = loop.footprint
-        others = {b: outline_in(T_source_world, world.blocks[b].T_world, fp) for b in c.contents if b != obj}
-        x, y, yaw_now = g.planar_of(T_source_world @ world.blocks[obj].T_world)
-        floor_half = (c.spec.inner[0] / 2, c.spec.inner[1] / 2)
-        reasons = []
-        for yaw in grasp_yaws(loop.taught, yaw_now):
-            hand = yaw + loop.taught.grasp_yaw
-            blocked = grasp_blocked(fp, (x, y, hand), floor_half, others)
-            if blocked:
-                reasons.append(f"at {np.degrees(yaw):.0f} deg {blocked}")
-                continue
-            planned = self._approach_plans(loop, source, sink, obj, yaw)
-            if planned is None:
-                return None, yaw
-            reasons.append(f"at {np.degrees(yaw):.0f} deg not reachable: {planned}")
-        return "; ".join(reasons), 0.0
 
-    def _approach_plans(self, loop: ObjectLoop, source: str, sink: str | None, obj: str, yaw: float) -> str | None:
-        """None when the approach to ``obj`` at grasp yaw ``yaw`` plans from where the robot is, else why not."""
-        ctx = self.ctx
-        if ctx.planner is None or ctx.segments is None:
-            return None
-        roles = Roles(source, sink, obj)
-        before = loop.assignments.get(obj)
-        loop.assignments[obj] = Assignment(obj, yaw)
-        try:
-            frames = step_frames(ctx, "approach", roles)
-            parts = ctx.segments.parts(self._port("skill"), "approach", frames, ctx.world.robot.T_world_tcp)
-            def plan():
-                return ctx.planner.plan_step("approach", parts, ctx.world.robot.q, ctx.world, roles)
+def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[str | None, float]:
+    """(None, grasp yaw) for the first of ``roles.object``'s symmetric grasp yaws whose fingers fit
+    in the source and whose approach plans from where the robot is, else (why not, 0)."""
+    world = ctx.world
+    source, obj = roles.source, roles.object
+    c = world.containers[source]
+    T_source_world = g.inverse(c.T_world)
+    fp = loop.footprint
+    others = {b: outline_in(T_source_world, world.blocks[b].T_world, fp) for b in c.contents if b != obj}
+    x, y, yaw_now = g.planar_of(T_source_world @ world.blocks[obj].T_world)
+    floor_half = (c.spec.inner[0] / 2, c.spec.inner[1] / 2)
+    reasons = []
+    for yaw in grasp_yaws(loop.taught, yaw_now):
+        hand = yaw + loop.taught.grasp_yaw
+        blocked = grasp_blocked(fp, (x, y, hand), floor_half, others)
+        if blocked:
+            reasons.append(f"at {np.degrees(yaw):.0f} deg {blocked}")
+            continue
+        planned = _approach_plans(ctx, loop, roles, skill, yaw)
+        if planned is None:
+            return None, yaw
+        reasons.append(f"at {np.degrees(yaw):.0f} deg not reachable: {planned}")
+    return "; ".join(reasons), 0.0
 
-            plan() if ctx.worker is None else ctx.worker.run(plan)  # never beside a job in the worker
-        except Exception as e:  # any refusal means: not this object, not now
-            return str(e) or type(e).__name__
-        finally:
-            if before is None:
-                loop.assignments.pop(obj, None)
-            else:
-                loop.assignments[obj] = before
+
+def _approach_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: float) -> str | None:
+    """None when the approach to ``roles.object`` at grasp yaw ``yaw`` plans from where the robot is, else why not."""
+    if ctx.planner is None or ctx.segments is None:
         return None
+    obj = roles.object
+    before = loop.assignments.get(obj)
+    loop.assignments[obj] = Assignment(obj, yaw, before.T_sink_place if before is not None else None)
+    try:
+        frames = step_frames(ctx, "approach", roles)
+        parts = ctx.segments.parts(skill, "approach", frames, ctx.world.robot.T_world_tcp)
+        def plan():
+            return ctx.planner.plan_step("approach", parts, ctx.world.robot.q, ctx.world, roles)
+
+        plan() if ctx.worker is None else ctx.worker.run(plan)  # never beside a job in the worker
+    except Exception as e:  # any refusal means: not this object, not now
+        return str(e) or type(e).__name__
+    finally:
+        if before is None:
+            loop.assignments.pop(obj, None)
+        else:
+            loop.assignments[obj] = before
+    return None
 
 
 class FreePlace(_LoopNode):
@@ -339,7 +367,7 @@ class SkipObject(_LoopNode):
         failed = [r for r in self.ctx.records if r.status in ("FAILURE", "HALTED")]
         r = loop.result(obj)
         r.status, r.t_done = "skipped", self.ctx.clock.now()
-        r.attempts = attempts(self.ctx, r)
+        r.attempts, r.lies = attempts(self.ctx, r), lies(self.ctx.world, obj)
         r.reason = failed[-1].reason if failed else "its transfer failed"
         loop.current = None
         self.feedback_message = f"{self.name}: gave up on {obj} after {r.attempts} attempt(s): {r.reason}"

@@ -25,6 +25,12 @@ and the additional ones (3.2.2): safemove keeps the empty gripper free of every 
 pre_source/pre_sink open (unlock) their container, post_sink/post_source close it again.
 A container must also be located (perception trusts its pose) before a step reaches into it.
 
+The object loop adds two recovery rules (:data:`RECOVERY_RULES`, :mod:`executive.recovery`),
+checked like the ten, for a transfer that failed half-way::
+
+    put_back : R(o)  -> O(o) u R(.), TCP free
+    retreat  : R(.)  -> R(.), TCP free
+
 Allowed contacts, per step: approach lets hand and fingers touch the object about to be grasped
 (they close around it); pickup the same until the grasp, then the held object its support (the
 source floor it is lifted off); placedown the held object the sink floor it is set on, then after
@@ -161,6 +167,23 @@ RULES: dict[str, Rule] = {
     )
 }
 
+RECOVERY_RULES: dict[str, Rule] = {
+    r.step: r
+    for r in (
+        # The held object back where it was picked: the way it came since the grasp, backwards
+        # (pickup, and move and placedown as far as they went), released on the source floor, then
+        # approach backwards out of the source. The held object may touch the floor it is set on,
+        # hand and fingers the object they let go of.
+        Rule("put_back", "PutBack", (SOURCE_LOCATED, SOURCE_OPEN, R_OBJ), (O_OBJ, R_EMPTY, TCP_FREE), ("source", "object"),
+             "world", (Contact("held", "source", "floor"), *_gripper("object")), "pick"),
+        # The empty hand opened and, if it is in a container, out of it the way it came in.
+        Rule("retreat", "Retreat", (R_EMPTY,), (R_EMPTY, TCP_FREE), (),
+             "world", _gripper("object"), "move"),
+    )
+}
+"""The recovery rules of the object loop (:mod:`executive.recovery`): not taught, not part of the
+paper's loop; their trajectories are the way the failed transfer came, retraced."""
+
 STEPS: tuple[str, ...] = tuple(RULES)
 """The ten steps in the order of a full loop (paper 3.2.2)."""
 
@@ -175,11 +198,12 @@ post-processing rules."""
 
 
 def rule(step: str) -> Rule:
-    """The rule of ``step``; a ValueError names the ten steps for anything else."""
-    try:
-        return RULES[step]
-    except KeyError:
-        raise ValueError(f"unknown step {step!r} (expected one of the ten steps of the loop: {', '.join(STEPS)})") from None
+    """The rule of ``step`` (one of the ten, or a recovery); a ValueError names them for anything else."""
+    found = RULES.get(step) or RECOVERY_RULES.get(step)
+    if found is None:
+        raise ValueError(f"unknown step {step!r} (expected one of the ten steps of the loop: {', '.join(STEPS)}; "
+                         f"or a recovery: {', '.join(RECOVERY_RULES)})")
+    return found
 
 
 def first_unmet(predicates: tuple[Predicate, ...], world: WorldState, roles: Roles) -> Check | None:
@@ -191,11 +215,12 @@ def first_unmet(predicates: tuple[Predicate, ...], world: WorldState, roles: Rol
     return None
 
 
-def rule_table() -> str:
-    """The rule table as Markdown, for docs/trees.md (a test keeps the two equal)."""
+def rule_table(rules: dict[str, Rule] = RULES) -> str:
+    """The rule table as Markdown, for docs/trees.md (a test keeps the two equal); ``rules``:
+    another table (:data:`RECOVERY_RULES`, for docs/objects.md)."""
     rows = ["| step | node | A (start state) | B (end state) | needs | frame | allowed contacts | Pi group |",
             "|---|---|---|---|---|---|---|---|"]
-    for r in RULES.values():
+    for r in rules.values():
         rows.append(f"| {r.step} | `{r.node}` | {', '.join(f.notation for f in r.A)} | "
                     f"{', '.join(f.notation for f in r.B)} | {', '.join(r.needs) or '-'} | {r.frame} | "
                     f"{', '.join(str(c) for c in r.contacts) or 'none'} | {r.group} |")

@@ -48,6 +48,8 @@ class StepNode(py_trees.behaviour.Behaviour):
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
+        if not hasattr(cls, "rule"):  # a base of step nodes that shares behaviour (executive.recovery)
+            return
         if cls.__name__ != cls.rule.node:
             raise TypeError(f"step node class {cls.__name__} runs rule {cls.rule.step}, whose node is {cls.rule.node}")
 
@@ -515,11 +517,13 @@ def step_models() -> list[NodeModel]:
     ports), but the skill may place its segment relative to the other (a world-frame goal, or the
     unsegmented baseline, which spans source and sink).
     """
-    out = []
-    for cls in STEP_CLASSES.values():
-        rule = cls.rule
-        ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", f"{{{n}}}", _PORT_DOC[n])
-                      for n in ROLE_PORTS)
-        doc = f"{rule.step}: {rule.text()} ({rule.frame} frame). {cls.__doc__}"
-        out.append(NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, doc))
-    return out
+    return [step_model(cls) for cls in STEP_CLASSES.values()]
+
+
+def step_model(cls: type[StepNode]) -> NodeModel:
+    """The node model of step node class ``cls``: the role ports, and its rule in the description."""
+    rule = cls.rule
+    ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", f"{{{n}}}", _PORT_DOC[n])
+                  for n in ROLE_PORTS)
+    doc = f"{rule.step}: {rule.text()} ({rule.frame} frame). {cls.__doc__}"
+    return NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, doc)

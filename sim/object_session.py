@@ -19,14 +19,16 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from handloop import trees
 from handloop.executive import geometry as g
 from handloop.executive.object_frames import OBJECTS, TaughtObject
-from handloop.executive.object_loop import ObjectLoop, OpenBeforeApproach
+from handloop.executive.object_loop import ObjectLoop, LoopSegments
 from handloop.executive.planning import WorldStepPlanner
+from handloop.executive.robot import Robot
 from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.task import RATE_HZ, TaskReport, run_task
@@ -174,13 +176,15 @@ def empty_source(
     timeout_s: float = 900.0,
     planner: WorldStepPlanner | None = None,
     perception: str = "truth",
+    robot: Callable[[SimRobot], Robot] | None = None,
 ) -> LoopReport:
     """Run the loop tree of ``task`` (``trees/<task>.xml``) against a fresh sim of ``scene`` until
     the loop ends, stacking as ``stack`` says (the tree's ``stack`` key); judge every block.
 
     ``perception`` is ``truth`` (containers and blocks from physics every tick) or ``camera``
     (both only from rendered images, at every cycle's Observe; the gripper's finger contacts are
-    still sensed).
+    still sensed). ``robot``: what the executive commands, wrapping the sim's robot (a test's
+    fault of the real world, e.g. a block slipping out of the hand; default: the sim's robot).
     """
     if perception not in ("truth", "camera"):
         raise ValueError(f"perception {perception!r}: the object loop runs with 'truth' or 'camera'")
@@ -202,7 +206,7 @@ def empty_source(
         return obs
 
     inputs = {"source": SOURCE, "sink": SINK, "skill": skill, **({"stack": stack} if stack != "never" else {})}
-    ran = run_task(trees.path(task), sim, clock, sensors, OpenBeforeApproach(segments, loop),
+    ran = run_task(trees.path(task), robot(sim) if robot else sim, clock, sensors, LoopSegments(segments, loop),
                    planner or WorldStepPlanner(), scene=scene, inputs=inputs,
                    services=services, containers_known=use_truth, rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path)
     clock.sleep_until(clock.now() + SETTLE_S)

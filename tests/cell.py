@@ -67,12 +67,14 @@ class LinePlanner:
     def plan_step(self, step, parts: list[Part], q_start, world, roles) -> StepPlan:
         self.calls.append(step)
         items: list = []
+        q_from = np.asarray(q_start, float)
         for p in parts:
             if isinstance(p, GripperAction):
                 items.append(p)
                 continue
             q = np.array([q_of(T) for T in p.T])
-            q[0] = q_start  # the path starts where the robot is
+            q[0] = q_from  # the path starts where the robot is (where the path before it ended)
+            q_from = q[-1]
             dq = np.gradient(q, p.t, axis=0)
             items.append(JointTrajectory(p.t - p.t[0] + np.arange(len(p.t)) * 1e-9, q, dq, np.zeros_like(q), p.name))
         return StepPlan(items, plan_ms=0.1)

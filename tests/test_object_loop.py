@@ -11,8 +11,9 @@ from handloop import trees
 from handloop.executive import geometry as g
 from handloop.executive.context import Context
 from handloop.executive.grasp_footprint import MARGIN, GraspFootprint, grasp_blocked
+from handloop.executive.motion.planner import PlanningError
 from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, grasp_yaws, step_frames
-from handloop.executive.object_loop import FreePlace, NextObject, ObjectLoop, OpenBeforeApproach
+from handloop.executive.object_loop import FreePlace, NextObject, ObjectLoop, LoopSegments
 from py_trees.common import Status
 from handloop.executive.registry import NodeArgs
 from handloop.executive.rules import Roles
@@ -32,17 +33,23 @@ class LoopCell:
     """A source with several blocks and a sink on the stand-in; blocks stick to closed fingers."""
 
     def __init__(self, offsets: dict[str, tuple[float, float, float]], sink_capacity: int = 10,
-                 slips: frozenset[str] = frozenset(), sink_inner: tuple[float, float, float] = INNER) -> None:
+                 slips: frozenset[str] = frozenset(), sink_inner: tuple[float, float, float] = INNER,
+                 in_transit: dict[str, list[float]] | None = None, refuse: dict[tuple[str, str], int] | None = None) -> None:
+        """``slips``: blocks a grasp closes on but does not hold; ``in_transit``: per block, the
+        fractions of move at which it slips out of the hand, one per transfer (it falls straight
+        down: onto the floor of the container below it, or onto the table); ``refuse``: per (step,
+        block), how many times the planner refuses that step before it plans it."""
         self.source = ContainerSpec("crate_a", "crate", (0.5, -0.28, 0.0), inner=INNER, capacity=len(offsets))
         self.sink = ContainerSpec("crate_b", "crate", (0.5, 0.28, 0.0), inner=sink_inner, capacity=sink_capacity)
         blocks = [BlockSpec(b, inside=self.source.id, offset=o) for b, o in offsets.items()]
         self.scene = Scene([self.source, self.sink], blocks)
         self.poses = {b.id: self.source.T_world @ b.T_container(self.source) for b in blocks}
         self.slips = slips
+        self.in_transit = {b: list(f) for b, f in (in_transit or {}).items()}
         self.held: tuple[str, np.ndarray] | None = None
         self.robot = KinematicRobot(q_of(HOME), fk, grasp_stop=self._grasp_stop)
         self.clock = StandInClock(self.robot)
-        self.planner = LinePlanner()
+        self.planner = RefusingPlanner(dict(refuse or {}))
         self.segments = GoalSegments(self)  # goals at the origin of the (object-relative) frames
         self.loop = ObjectLoop(TAUGHT)
 
@@ -62,14 +69,46 @@ class LoopCell:
             self.held = None
         if self.held is not None:
             self.poses[self.held[0]] = T_tcp @ self.held[1]
+            self._slip_in_transit()
         contacts = {b: 2 if self.held and self.held[0] == b else 0 for b in self.poses}
         return Observation(self.clock.now(), self.robot.q, w, T_tcp, blocks=dict(self.poses), finger_contacts=contacts)
 
+    def _slip_in_transit(self) -> None:
+        """The held block falls out of the hand at its next fraction of move, straight down."""
+        b = self.held[0]
+        traj, fractions = self.robot._traj, self.in_transit.get(b)
+        if not fractions or traj is None or traj.name != "move":
+            return
+        if (self.robot.time - self.robot._t_start) / traj.duration < fractions[0]:
+            return
+        fractions.pop(0)
+        self.held = None
+        x, y = self.poses[b][:2, 3]
+        below = [c for c in (self.source, self.sink) if c.contains_point(c.T_world, np.array([x, y, c.floor_z + 0.02]))]
+        z = below[0].floor_z if below else 0.0
+        self.poses[b] = g.transform(np.eye(3), [x, y, z + 0.02])
+        self.dropped = getattr(self, "dropped", []) + [(b, below[0].id if below else "table")]
+
     def run(self, **inputs: str):
         return run_task(trees.path("empty_crate"), self.robot, self.clock, self.observe,
-                        OpenBeforeApproach(self.segments, self.loop), self.planner,
+                        LoopSegments(self.segments, self.loop), self.planner,
                         scene=self.scene, inputs={"source": "crate_a", "sink": "crate_b", "skill": "s1", **inputs},
                         services={OBJECTS: self.loop}, rate_hz=50.0, timeout_s=600.0)
+
+
+class RefusingPlanner(LinePlanner):
+    """The stand-in's planner, refusing a step for a block as many times as ``refuse`` says."""
+
+    def __init__(self, refuse: dict[tuple[str, str], int]) -> None:
+        super().__init__()
+        self.refuse = refuse
+
+    def plan_step(self, step, parts, q_start, world, roles):
+        key = (step, roles.object)
+        if self.refuse.get(key, 0) > 0:
+            self.refuse[key] -= 1
+            raise PlanningError(step, step, "unreachable", f"{step}: sample 3 of {step}: out of reach")
+        return super().plan_step(step, parts, q_start, world, roles)
 
 
 def test_the_loop_moves_every_block_side_by_side_and_ends_when_the_source_is_empty():
@@ -199,8 +238,126 @@ def test_an_object_that_slips_is_retried_then_reported_and_the_loop_goes_on():
     assert results["block_1"]["reason"] == "pickup: end state O(.) does not hold: block_1 is still in crate crate_a"
     assert results["block_2"]["status"] == "moved"
     assert cell.loop.ended.startswith("empty(crate_a) holds (given up on: block_1)")
+    assert results["block_1"]["failures"] == [f"attempt {k}: {results['block_1']['reason']}" for k in (1, 2)]
+    assert results["block_1"]["recovery"][0] == "hand opened"
     names = [s["name"] for s in report.steps]
-    assert names[:4] == ["approach", "pickup", "approach", "pickup"]  # the second attempt, then given up
+    # The fingers opened and the hand at the safe pose before the second attempt; then given up.
+    assert names[:8] == ["approach", "pickup", "retreat", "safemove", "approach", "pickup", "retreat", "safemove"]
+
+
+TWO = {"block_1": (-0.07, 0.02, 0.0), "block_2": (0.07, -0.02, 0.0)}
+
+
+def _results(cell: LoopCell) -> dict[str, dict]:
+    return {r["object"]: r for r in cell.loop.summary()["results"]}
+
+
+def _sent(cell: LoopCell) -> list[str]:
+    return [t.name for t in cell.robot.sent]
+
+
+def test_a_move_refused_with_the_block_held_puts_it_back_where_it_was_picked_and_retries():
+    cell = LoopCell(TWO, refuse={("move", "block_1"): 1})
+    picked = cell.poses["block_1"].copy()
+    back_at: list[np.ndarray] = []
+    original = cell.observe
+
+    def watch():  # where block_1 stands when put_back's last path (approach backwards) starts
+        obs = original()
+        if cell.robot._traj is not None and cell.robot._traj.name == "put_back.out" and not back_at:
+            back_at.append(cell.poses["block_1"].copy())
+        return obs
+
+    cell.observe = watch
+    report = cell.run()
+    assert report.success, report.reasons
+    r = _results(cell)["block_1"]
+    assert r["status"] == "moved" and r["attempts"] == 2 and r["lies"] == "crate_b"
+    assert r["failures"] == ["attempt 1: move: not planned: move: sample 3 of move: out of reach"]
+    assert r["recovery"][0].startswith("put back into crate_a where it was picked")
+    assert r["recovery"][1].startswith("still in crate_a: its grasp chosen again")
+    assert np.allclose(back_at[0], picked, atol=1e-6)  # set down exactly where it stood, then let go
+    names = [s["name"] for s in report.steps]
+    assert names[:6] == ["approach", "pickup", "move", "put_back", "retreat", "safemove"]
+    # pickup backwards (move never started), released, approach backwards; nothing else was sent.
+    assert _sent(cell)[:5] == ["approach", "pickup", "put_back.back", "put_back.out", "safemove"]
+    assert _results(cell)["block_2"]["status"] == "moved"
+
+
+def test_a_placedown_refused_over_the_sink_carries_the_block_back_along_move_and_pickup():
+    cell = LoopCell(TWO, refuse={("placedown", "block_1"): 1})
+    report = cell.run()
+    assert report.success, report.reasons
+    back = next(t for t in cell.robot.sent if t.name == "put_back.back")
+    move = next(t for t in cell.robot.sent if t.name == "move")
+    pickup = next(t for t in cell.robot.sent if t.name == "pickup")
+    # From above the sink, back along move and then pickup, to the grasp pose.
+    assert np.allclose(back.q[0][:3], move.q[-1][:3], atol=1e-6) and np.allclose(back.q[-1][:3], pickup.q[0][:3], atol=1e-6)
+    assert back.duration == pytest.approx(move.duration + pickup.duration, abs=0.01)
+    assert all(r["status"] == "moved" for r in _results(cell).values())
+
+
+def test_a_block_that_slips_in_transit_back_into_the_source_is_retried_and_moved():
+    cell = LoopCell(TWO, in_transit={"block_1": [0.02]})
+    report = cell.run()
+    assert report.success, report.reasons
+    assert cell.dropped == [("block_1", "crate_a")]
+    r = _results(cell)["block_1"]
+    assert r["status"] == "moved" and r["attempts"] == 2
+    assert r["failures"][0].startswith("attempt 1: move: end state R(block_1) does not hold: the gripper is empty")
+    assert r["recovery"][0] == "hand opened"
+
+
+def test_an_object_that_slips_in_transit_twice_is_retried_then_reported_and_the_loop_goes_on():
+    cell = LoopCell(TWO, in_transit={"block_1": [0.02, 0.02]})
+    report = cell.run()
+    assert report.success, report.reasons
+    r = _results(cell)["block_1"]
+    assert r["status"] == "skipped" and r["attempts"] == 2 and r["lies"] == "crate_a"
+    assert r["reason"].startswith("move: end state R(block_1) does not hold: the gripper is empty")
+    assert [f.split(":")[0] for f in r["failures"]] == ["attempt 1", "attempt 2"]
+    assert _results(cell)["block_2"]["status"] == "moved"
+    assert cell.loop.ended.startswith("empty(crate_a) holds (given up on: block_1)")
+
+
+def test_a_block_dropped_on_the_table_is_reported_and_the_loop_goes_on():
+    cell = LoopCell(TWO, in_transit={"block_1": [0.5]})
+    report = cell.run()
+    assert report.success, report.reasons
+    assert cell.dropped == [("block_1", "table")]
+    r = _results(cell)["block_1"]
+    assert r["status"] == "dropped" and r["attempts"] == 1 and r["lies"] == "table"
+    assert "it fell onto the table, at (" in r["reason"] and r["reason"].startswith("move: end state R(block_1)")
+    assert _results(cell)["block_2"]["status"] == "moved"
+    assert cell.loop.ended == "empty(crate_a) holds (given up on: block_1)"
+
+
+def test_a_block_dropped_into_the_sink_is_reported_and_counted_there():
+    cell = LoopCell(TWO, in_transit={"block_1": [0.85]}, sink_capacity=2)
+    report = cell.run()
+    assert report.success, report.reasons
+    assert cell.dropped == [("block_1", "crate_b")]
+    results = _results(cell)
+    assert results["block_1"]["status"] == "dropped" and "it fell into crate_b" in results["block_1"]["reason"]
+    assert results["block_2"]["status"] == "moved"
+    # The dropped block takes its room in the sink: the next one is not placed on or against it.
+    sink = _in_sink(cell)
+    assert np.hypot(*(sink["block_1"][:2, 3] - sink["block_2"][:2, 3])) > 0.045
+    assert cell.loop.ended.startswith("empty(crate_a) holds")
+
+
+def test_a_way_back_that_does_not_plan_sends_nothing_and_the_block_stays_in_the_hand():
+    cell = LoopCell(TWO, refuse={("move", "block_1"): 5, ("put_back", "block_1"): 5})
+    report = cell.run()
+    assert not report.success
+    assert cell.held is not None and cell.held[0] == "block_1"  # never released in mid air
+    assert cell.robot.width == pytest.approx(0.04)
+    assert not any(n.startswith("put_back") for n in _sent(cell))
+    r = _results(cell)["block_1"]
+    assert r["status"] == "skipped" and r["lies"] == "gripper"
+    assert r["reason"] == "put_back: not planned: put_back: sample 3 of put_back: out of reach"
+    # Nothing may start with the block in the hand: the loop breaks off, the robot at rest.
+    assert report.reasons == ["tree ended FAILURE: safemove: R(.) does not hold: the gripper holds block_1"]
 
 
 def test_frames_map_the_taught_grasp_to_the_chosen_object_and_place():

@@ -1,8 +1,15 @@
-"""The object loops in the sim: one taught transfer empties a crate or a box, judged by physics."""
+"""The object loops in the sim: one taught transfer empties a crate or a box, judged by physics;
+a transfer that fails with the block in the hand, or loses it in transit, does not end the loop."""
 
 from __future__ import annotations
 
+import mujoco
+import numpy as np
 import pytest
+
+from handloop.executive.motion.planner import PlanningError
+from handloop.executive.planning import WorldStepPlanner
+from handloop.sim.observe import observe
 
 from handloop.sim.configurations import BLOCK, SOURCE, objects_scene, scene_for
 from handloop.sim.object_session import empty_source
@@ -65,3 +72,83 @@ def test_a_box_is_opened_once_emptied_and_closed_at_the_end(tmp_path):
     names = [s["name"] for s in r.steps]
     assert names.count("pre_sink") == names.count("post_source") == 1
     assert names.index("post_sink") > max(i for i, n in enumerate(names) if n == "leave")
+
+
+class RefusedOnce(WorldStepPlanner):
+    """The motion pipeline, refusing ``step`` the first time it is asked for it (before anything moves)."""
+
+    def __init__(self, step: str) -> None:
+        super().__init__()
+        self.step, self.refused = step, False
+
+    def plan_step(self, step, parts, q_start, world, roles):
+        if step == self.step and not self.refused:
+            self.refused = True
+            raise PlanningError(step, step, "unreachable", f"{step}: refused once by the test")
+        return super().plan_step(step, parts, q_start, world, roles)
+
+
+class SlipsInTransit:
+    """The sim's robot, whose held block turns slippery ``at`` (a fraction) into the first move:
+    its friction drops to 0.02 (and rules its contacts), so it slides out of the closed fingers
+    under its own weight, a real slip in physics."""
+
+    def __init__(self, sim, at: float) -> None:
+        self.sim, self.at = sim, at
+        self._move: tuple[float, float] | None = None  # when the first move began, and its duration
+        self.slipped: str | None = None
+
+    def __getattr__(self, name):
+        return getattr(self.sim, name)
+
+    def execute(self, trajectory):
+        if trajectory.name == "move" and self._move is None:
+            self._move = (self.sim.time, trajectory.duration)
+        return self.sim.execute(trajectory)
+
+    def status(self):
+        if self._move is not None and self.slipped is None and self.sim.time >= self._move[0] + self.at * self._move[1]:
+            held = [b for b, fingers in observe(self.sim).finger_contacts.items() if fingers]
+            m = self.sim.model
+            geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, held[0])
+            m.geom_friction[geom] = [0.02, 0.0, 0.0]
+            m.geom_priority[geom] = 10
+            self.slipped = held[0]
+        return self.sim.status()
+
+
+def test_a_move_refused_with_the_block_held_puts_it_back_and_the_loop_goes_on(crate_skill):
+    skill, taught = crate_skill
+    r = empty_source(objects_scene(1, 3, seed=2), LibraryProvider(skills=[skill]), "crate_to_crate/crate/crate/block_1",
+                     taught, config=1, planner=RefusedOnce("move"))
+    assert r.success, (r.reasons, r.objects)  # all three at rest on the sink's floor, no collision
+    assert r.moved == 3 and r.collisions == []
+    first = min(r.objects, key=lambda o: o["t_chosen"])
+    assert first["attempts"] == 2 and first["failures"] == ["attempt 1: move: not planned: move: refused once by the test"]
+    assert first["recovery"][0].startswith("put back into source where it was picked")
+    names = [s["name"] for s in r.steps]
+    assert names[:7] == ["approach", "pickup", "move", "put_back", "retreat", "safemove", "approach"]
+
+
+def test_a_block_that_slips_out_in_transit_is_reported_and_the_loop_goes_on(crate_skill):
+    skill, taught = crate_skill
+    hands: list[SlipsInTransit] = []
+
+    def slippery(sim):
+        hands.append(SlipsInTransit(sim, at=0.5))
+        return hands[0]
+
+    r = empty_source(objects_scene(1, 3, seed=2), LibraryProvider(skills=[skill]), "crate_to_crate/crate/crate/block_1",
+                     taught, config=1, robot=slippery)
+    lost = hands[0].slipped
+    objects = {o["object"]: o for o in r.objects}
+    assert objects[lost]["status"] == "dropped" and objects[lost]["lies"] == "table"
+    assert objects[lost]["reason"].startswith(f"move: end state R({lost}) does not hold: the gripper is empty")
+    assert "it fell onto the table" in objects[lost]["reason"]
+    # The loop went on: the other two in the sink, judged by physics; the lost one at rest on the table.
+    assert r.moved == 2 and all(o["judged"] == "in sink" for b, o in objects.items() if b != lost)
+    assert r.ended.startswith("empty(source) holds")
+    obs = observe(hands[0].sim)
+    assert all(max(lin, 0.0) < 0.005 for lin, _ in obs.block_speeds.values())  # every block at rest
+    assert obs.blocks[lost][2, 3] == pytest.approx(0.02, abs=0.003)  # on the table top, not on another block
+    assert [c["bodies"] for c in r.collisions] == [[lost, "table"]]  # its fall, and nothing else

@@ -6,8 +6,15 @@
 
   One taught transfer (crate_to_crate) is replayed for every object, object-relative: NextObject
   chooses the next object o_j (not blocked, reachable, nearest the source's entry) and writes it
-  to {object}; FreePlace gives it a free place in the sink. A transfer that fails is retried
-  once; a second failure gives the object up (SkipObject, with the reason) and the loop goes on.
+  to {object}; FreePlace gives it a free place in the sink. A transfer that fails is followed by
+  the subtree Recover (docs/objects.md, executive/recovery.py): if the object is still held,
+  PutBack sets it down where it was picked (the way since the grasp backwards, open on the
+  source floor, approach backwards); Retreat opens the empty hand and takes it out of a container
+  the way it came in; SafeMove and Observe. Every motion of it is the failed transfer's own path
+  retraced, planned and checked before it moves. ObjectGone then looks where the object lies: in
+  the source it is chosen again at its new pose and retried once; fallen into the sink or out of
+  both containers it is reported as dropped (where, and the failure). A second failure gives the
+  object up (SkipObject, with the step and its unmet condition), and the loop goes on.
   Every cycle begins with Observe (with the camera: the containers and every object located
   afresh, so each transfer starts from a new picture; with ground truth it does nothing) and ends
   with SafeMove, the paper's safe transition back to the source. The loop ends
@@ -30,7 +37,8 @@
     </Fallback>
   </BehaviorTree>
 
-  <!-- One object: look, choose it and its place, transfer it (retried once) or give it up, safemove. -->
+  <!-- One object: look, choose it and its place, transfer it (recovered and retried once) or give
+       it up, safemove. -->
   <BehaviorTree ID="Cycle">
     <Sequence name="cycle">
       <Observe/>
@@ -38,17 +46,40 @@
       <FreePlace/>
       <Fallback name="transfer_or_skip">
         <RetryUntilSuccessful num_attempts="2">
-          <Sequence name="transfer">
-            <Approach/>
-            <Pickup/>
-            <Move/>
-            <Placedown/>
-            <Leave/>
-          </Sequence>
+          <Fallback name="transfer_or_recover">
+            <Sequence name="transfer">
+              <Approach/>
+              <Pickup/>
+              <Move/>
+              <Placedown/>
+              <Leave/>
+            </Sequence>
+            <!-- The attempt failed: back to a state an approach can start from. ObjectGone fails
+                 (the retry runs) while the object lies in the source, chosen again at its pose. -->
+            <Sequence name="recover_then_retry">
+              <SubTree ID="Recover" _autoremap="true"/>
+              <ObjectGone/>
+            </Sequence>
+          </Fallback>
         </RetryUntilSuccessful>
         <SkipObject/>
       </Fallback>
       <SafeMove/>
+    </Sequence>
+  </BehaviorTree>
+
+  <!-- After a failed attempt: the object out of the hand, put back where it was picked (never
+       released in mid air), the hand out of every container, at the safe pose, a new picture.
+       Fails (nothing sent) when a way back does not plan: the loop then breaks off with the reason. -->
+  <BehaviorTree ID="Recover">
+    <Sequence name="recover">
+      <Fallback name="put_back_if_held">
+        <GripperEmpty/>
+        <PutBack/>
+      </Fallback>
+      <Retreat/>
+      <SafeMove/>
+      <Observe/>
     </Sequence>
   </BehaviorTree>
 
