@@ -45,12 +45,23 @@ HEADER = ("cfg  moved  judged  sim s  s/object  picks/h  ended / failures\n"
           "---  -----  ------  -----  --------  -------  ----------------")
 
 
+def fate(o: dict) -> str | None:
+    """What became of an object that did not go straight into the sink (None: it did), for the table."""
+    moved = o["status"] == "moved" and o["placed"]
+    if moved and not o["failures"]:
+        return None
+    if moved:  # at a later attempt: what failed first, and what the recovery did
+        first = o["failures"][0].split(": ", 1)[1]
+        return f"{o['object']}: moved at attempt {o['attempts']} ({first}; {o['recovery'][0] if o['recovery'] else 'retried'})"
+    return f"{o['object']}: {o['status']}, {o['reason'] or o['judged']}"
+
+
 def row(r) -> str:
     """One run of the loop as a line under :data:`HEADER`."""
     n = len(r.objects)
     moved = sum(o["status"] == "moved" for o in r.objects)
     per = r.duration_s / r.moved if r.moved else float("nan")
-    failures = [f"{o['object']}: {o['reason'] or o['judged']}" for o in r.objects if not o["placed"]]
+    failures = [f for f in map(fate, r.objects) if f]
     why = "; ".join(failures + r.reasons[:1]) or (r.ended or "")
     return (f"{r.config:>3}  {moved:>2}/{n:<2}  {r.moved:>2}/{n:<2}  {r.duration_s:5.1f}  {per:8.1f}  "
             f"{3600.0 / per if r.moved else 0.0:7.0f}  {why}")

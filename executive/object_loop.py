@@ -22,7 +22,10 @@ drive it, all reading and writing one :class:`ObjectLoop` (the context's ``servi
   broke off for another reason (the last step failure is the reason).
 
 The steps run object-relative (:mod:`executive.object_frames`): the frames read the current
-object's assignment here.
+object's assignment here. A failed attempt is recovered before it is retried
+(:mod:`executive.recovery`: the held object put back, the hand out of the containers, the object
+looked for again); the loop's segment provider, :class:`LoopSegments`, keeps the way each
+attempt came for it (:mod:`executive.trail`).
 """
 
 from __future__ import annotations

@@ -360,6 +360,19 @@ def test_a_way_back_that_does_not_plan_sends_nothing_and_the_block_stays_in_the_
     assert report.reasons == ["tree ended FAILURE: safemove: R(.) does not hold: the gripper holds block_1"]
 
 
+def test_the_demo_table_names_what_became_of_each_object_that_did_not_go_straight_in():
+    from handloop.cli.objects_demo import fate
+
+    cell = LoopCell(TWO, refuse={("move", "block_1"): 1}, in_transit={"block_2": [0.5]})
+    assert cell.run().success
+    objects = [r | {"placed": r["status"] == "moved"} for r in cell.loop.summary()["results"]]
+    assert [fate(o) for o in objects] == [
+        "block_1: moved at attempt 2 (move: not planned: move: sample 3 of move: out of reach; put back into crate_a "
+        "where it was picked (the way since the grasp backwards, released on the floor, approach backwards))",
+        "block_2: dropped, " + objects[1]["reason"]]
+    assert objects[1]["reason"].startswith("move: end state R(block_2) does not hold")
+
+
 def test_frames_map_the_taught_grasp_to_the_chosen_object_and_place():
     cell = LoopCell({"block_1": (0.05, -0.03, 0.4)})
     world = WorldState(cell.scene, cell.robot.q)
