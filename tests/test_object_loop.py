@@ -346,6 +346,23 @@ def test_a_block_dropped_into_the_sink_is_reported_and_counted_there():
     assert cell.loop.ended.startswith("empty(crate_a) holds")
 
 
+def test_a_pickup_refused_at_the_grasp_pose_takes_the_empty_hand_out_of_the_source_the_way_it_came_in():
+    cell = LoopCell(TWO, refuse={("pickup", "block_1"): 1})
+    report = cell.run()
+    assert report.success, report.reasons
+    r = _results(cell)["block_1"]
+    assert r["status"] == "moved" and r["attempts"] == 2 and r["recovery"][0] == "out of crate_a the way it came in"
+    out = next(t for t in cell.robot.sent if t.name == "retreat.out")
+    approach = next(t for t in cell.robot.sent if t.name == "approach")
+    assert np.allclose(out.q[0], approach.q[-1], atol=1e-6)  # from the grasp pose, back along approach
+    # It stops at the first sample of the way in 3 cm clear of the source (the one before is not).
+    end, before = fk(out.q[-1])[:3, 3], fk(out.q[-2])[:3, 3]
+    source = cell.source
+    assert not source.contains_point(source.T_world, end, 0.03) and source.contains_point(source.T_world, before, 0.03)
+    names = [s["name"] for s in report.steps]
+    assert names[:6] == ["approach", "pickup", "retreat", "safemove", "approach", "pickup"]
+
+
 def test_a_way_back_that_does_not_plan_sends_nothing_and_the_block_stays_in_the_hand():
     cell = LoopCell(TWO, refuse={("move", "block_1"): 5, ("put_back", "block_1"): 5})
     report = cell.run()
