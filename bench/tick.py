@@ -5,8 +5,9 @@ scripted teacher), the way ``handloop demo`` runs it, but with a clock that note
 for the next period ends. A tick's work is the span from that moment to the end of the tick
 (``on_tick``): refreshing the world state from the sensors, ticking the tree, writing the
 transition log. The physics step is excluded: it happens inside the wait, where a real robot
-moves on its own. Ticks in which a step plans its motion are included (planning in the tick is
-what the issue's "planning off the tick" will remove), so they show in the spread and the max.
+moves on its own. Ticks in which a step plans its motion are included (the lock-step sim plans
+inline, in the tick: there it costs no robot time), so they show in the spread and the max; the
+tick on the wall clock over zenoh, where steps plan in the worker, is ``bench/remote_tick.py``.
 
 Figures: tick work median (target <= 0.5 ms) and p95 - median as spread, the max, the share of
 ticks over 0.5 ms, and the tree's status at the end (a run that did not succeed is reported).
@@ -34,6 +35,7 @@ class MarkingClock:
 
     def __init__(self, clock: Clock) -> None:
         self.clock = clock
+        self.lock_step = clock.lock_step
         self.woke = time.perf_counter()
 
     def now(self) -> float:
@@ -80,7 +82,7 @@ def measure(runs: int = 1) -> list[dict]:
     return [
         figure("tick_ms/box_to_box (refresh + tick + log, sim, physics excluded)", ms, "ms", TICK_TARGET_MS),
         figure("tick_ms_max/box_to_box", float(ms.max()), "ms",
-               note="the ticks in which a step plans its motion; planning off the tick is not built"),
+               note="the ticks in which a step plans its motion (inline in the lock-step sim; on the wall clock in the worker: bench/remote_tick.py)"),
         figure("tick_over_budget_share/box_to_box", 100.0 * float(np.mean(ms > TICK_TARGET_MS)), "%"),
         figure("tick_count/box_to_box", float(len(ms)), "ticks"),
         figure("tick_runs_succeeded/box_to_box", 100.0 * ok / runs, "%", 100.0, higher_is_better=True),

@@ -52,6 +52,15 @@ def open_library(args: argparse.Namespace):
         session.close()
 
 
+def plan(parser: argparse.ArgumentParser) -> None:
+    """``--plan inline|worker``: where steps plan (:mod:`handloop.executive.plan_worker`)."""
+    parser.add_argument("--plan", choices=("inline", "worker"),
+                        help="where each step plans its motion: 'worker', in a thread while the tree keeps ticking, with the next "
+                             "rule planned ahead during the motion (default on the wall clock: a robot over zenoh); 'inline', "
+                             "inside the step's first tick (default in the lock-step sim, where it costs no robot time and "
+                             "keeps runs reproducible); docs/speed.md")
+
+
 def speed(parser: argparse.ArgumentParser) -> None:
     """``--speed FACTOR|max``: how fast rules are reproduced (:mod:`handloop.executive.motion.pace`)."""
 

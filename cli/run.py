@@ -34,6 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", metavar="NAME", help="drive robot NAME over zenoh (e.g. one `handloop sim serve` serves) instead of an in-process sim")
     parser.add_argument("--stale-after", type=float, default=0.1, metavar="S",
                         help="with --robot: the robot is lost when its newest state is older than this (default 0.1)")
+    options.plan(parser)
     zenoh_options(parser, listen=False)
 
 
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         return _run_remote(args, scene, reproduction.provider(library, args.unsegmented), skill)
     report = reproduce(args.task, scene, reproduction.provider(library, args.unsegmented), skill, config=args.config,
                        perception=args.perception, log_path=args.log, watch=args.watch, video=args.video,
-                       planner=reproduction.planner(args.speed))
+                       planner=reproduction.planner(args.speed), plan=args.plan)
     if args.json:
         print(json.dumps(report.as_dict(), indent=1))
     else:
@@ -125,7 +126,7 @@ def _run_remote(args: argparse.Namespace, scene, segments, skill: str) -> int:
     try:
         report = run_remote(session, args.robot, args.task, scene, segments, skill,
                             {"source": SOURCE, "sink": SINK, "object": obj}, perception=args.perception, log_path=args.log,
-                            watch=args.watch, stale_after=args.stale_after, speed=args.speed)
+                            watch=args.watch, stale_after=args.stale_after, speed=args.speed, plan=args.plan)
     finally:
         session.close()
     if args.json:

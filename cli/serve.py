@@ -49,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help=f"zenoh endpoint supervisors connect to (repeatable; default {SUPERVISORS})")
     options.speed(parser)
+    options.plan(parser)
     parser.add_argument("--duration", type=float, metavar="S", help="stop serving after this many seconds (default: until Ctrl-C or SIGTERM)")
     parser.add_argument("--no-teach-in", action="store_true",
                         help="reject a request whose skill is missing, instead of letting it wait for a teach-in over zenoh (docs/teach-in.md)")
@@ -143,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
         teach_in = None if args.no_teach_in else StreamTeachIn(library, error=TeachInError, taught=Taught)
         server = ServiceServer(session, args.robot)
         service = TaskService(args.robot, scene, lambda: RemoteCell(session, args.robot, scene, perception=args.perception,
-                                                                      stale_after=args.stale_after, speed=args.speed),
+                                                                      stale_after=args.stale_after, speed=args.speed, plan=args.plan),
                               library, log, server, catalog=catalog, queue_size=args.queue_size,
                               task_timeout=args.task_timeout, log_dir=Path(args.log_dir) if args.log_dir else None,
                               teach_in=teach_in)

@@ -15,7 +15,11 @@ ahead asks for on the tick's thread has kinematics of its own
 (:meth:`executive.planning.WorldStepPlanner.fk`), and a node that needs a plan at once (the
 object loop's reachability check) runs it on the worker (:meth:`PlanWorker.run`).
 
-Off by default (``run_task(plan_in_worker=True)`` turns it on): docs/speed.md says why.
+On by default where the run's clock is the wall clock (a robot over zenoh: ``handloop run
+--robot``, ``handloop serve``), inline where it is lock-step (the sim, the stand-in): there a tick
+costs no robot time, and a job that finishes after a number of ticks that depends on the
+machine's load would make a run irreproducible (:func:`plans_in_worker`; ``--plan
+inline|worker`` chooses, docs/speed.md).
 """
 
 from __future__ import annotations
@@ -24,9 +28,23 @@ import copy
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable, TypeVar
 
+from handloop.executive.robot import Clock
 from handloop.executive.world import WorldState
 
 T = TypeVar("T")
+
+PLAN_MODES = ("inline", "worker")
+"""Where a step plans: inside its first tick, or in the worker while the tree ticks on."""
+
+
+def plans_in_worker(clock: Clock, plan: str | None = None) -> bool:
+    """Whether a run on ``clock`` plans in the worker: as ``plan`` says (one of :data:`PLAN_MODES`),
+    else as the clock is (the worker on the wall clock, inline on a lock-step clock)."""
+    if plan is None:
+        return not clock.lock_step
+    if plan not in PLAN_MODES:
+        raise ValueError(f"plan must be one of {', '.join(PLAN_MODES)}, got {plan!r}")
+    return plan == "worker"
 
 
 class PlanWorker:

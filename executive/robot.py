@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -214,7 +214,15 @@ class Robot(Protocol):
 
 
 class Clock(Protocol):
-    """The robot's time. ``sleep_until`` blocks (wall clock) or advances the simulation."""
+    """The robot's time. ``sleep_until`` blocks (wall clock) or advances the simulation.
+
+    ``lock_step`` says which: True when time moves only while the tick loop waits (the sim, the
+    kinematic stand-in), so work inside a tick costs no robot time; False on the wall clock, where
+    the robot moves on while the executive computes (a run then plans in a worker,
+    :func:`handloop.executive.plan_worker.plans_in_worker`).
+    """
+
+    lock_step: bool
 
     def now(self) -> float: ...
 
@@ -226,6 +234,7 @@ class WallClock:
     """Real time, for real robots."""
 
     start: float = field(default_factory=time.monotonic)
+    lock_step: ClassVar[bool] = False
 
     def now(self) -> float:
         return time.monotonic() - self.start

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, ClassVar
 
 import numpy as np
 
@@ -125,6 +125,7 @@ class StandInClock:
     robot: KinematicRobot
     dt: float = 0.001
     t: float = 0.0
+    lock_step: ClassVar[bool] = True
 
     def now(self) -> float:
         return self.t

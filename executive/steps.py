@@ -155,11 +155,12 @@ class StepNode(py_trees.behaviour.Behaviour):
         ahead = self.ctx.ahead
         prepared = ahead.take(self, world.robot.q, planner.scene_of(world)) if ahead is not None else None
         job = prepared if prepared is not None else fresh()
+        self._job_ahead = prepared is not None
         if not isinstance(job, Future):  # planned inside this tick (a clock that waits for it: the lock-step sim)
             self._planned(job)
             return
         # Off the tick: the worker plans; update() is RUNNING meanwhile.
-        self._job, self._job_ahead = job, prepared is not None
+        self._job = job
         self.feedback_message = f"{self.step}: planning" + (" (prepared ahead)" if self._job_ahead else "")
 
     def _planning_job(self, q: np.ndarray, tcp: np.ndarray, alone: Callable[[list[Part]], Any],
@@ -265,7 +266,8 @@ class StepNode(py_trees.behaviour.Behaviour):
             self._chain = joint_chain(q_start, plan.items)
         repairs = [r for r in (frames_repair(self.ctx, self.step), *(getattr(plan, "repairs", None) or [])) if r]
         blended = f", blended into {', '.join(s for s, _, _ in legs[1:])}" if legs else ""
-        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms{blended}" + (
+        ahead = " (prepared ahead)" if self._job_ahead else ""
+        self.feedback_message = f"{self.step}: planned {len(self._items)} parts in {plan.plan_ms:.1f} ms{ahead}{blended}" + (
             f"; repaired: {'; '.join(repairs)}" if repairs else "") + (f"; {self._blend_note}" if self._blend_note else "")
         if self._items and self._send():
             self._prepare_next(plan)
@@ -312,9 +314,9 @@ class StepNode(py_trees.behaviour.Behaviour):
             job, self._job = self._job, None
             result = job.result()
             if result[0] == "fail" and self._job_ahead:  # planned for a world that did not come: plan afresh
-                again = self._fresh()
+                again, self._job_ahead = self._fresh(), False
                 if isinstance(again, Future):
-                    self._job, self._job_ahead = again, False
+                    self._job = again
                     return Status.RUNNING
                 result = again
             self._planned(result)

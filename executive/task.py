@@ -26,7 +26,7 @@ from handloop.executive.log import TransitionLog
 from handloop.executive.loop import TickLoop
 from handloop.executive.registry import Registry
 from handloop.executive.plan_ahead import PlanAhead
-from handloop.executive.plan_worker import PlanWorker
+from handloop.executive.plan_worker import PlanWorker, plans_in_worker
 from handloop.executive.robot import Clock, Robot
 from handloop.executive.robot_model import PANDA, RobotModel
 from handloop.executive.scene import Scene
@@ -49,7 +49,9 @@ class TaskReport:
     cause: str = ""  # why it failed, one of executive.causes.CAUSES ("" on success)
     tree_status: str = ""
     ticks: int = 0
-    overruns: int = 0
+    overruns: int = 0  # ticks whose work took longer than one period of wall time
+    max_tick_ms: float = 0.0  # the longest tick's work, wall time
+    plan: str = "inline"  # where the steps planned: "inline" (in the tick) or "worker" (executive.plan_worker)
     wall_s: float = 0.0
     joint_travel_rad: float = 0.0  # summed joint motion of the arm over the run (0: nothing moved)
     log: str | None = None
@@ -103,7 +105,7 @@ def run_task(
     on_start: Callable[[Any], None] | None = None,
     cancel: Callable[[], bool] | None = None,
     hold: Callable[[], bool] | None = None,
-    plan_in_worker: bool | None = None,
+    plan: str | None = None,
 ) -> TaskReport:
     """Tick the task tree in ``tree`` against ``robot`` until it ends; the run's report.
 
@@ -132,11 +134,12 @@ def run_task(
             ends the run as cancelled.
         hold: while it returns True no new step begins (a pause between steps,
             :attr:`executive.context.Context.hold`).
-        plan_in_worker: steps plan in a worker thread while the tree keeps ticking, and the next
-            rule ahead (:mod:`executive.plan_worker`, :mod:`executive.plan_ahead`). Off by default:
-            on the wall clock it is what keeps the tick short, but a zenoh end-to-end test still
-            failed once with it on (docs/speed.md). A lock-step clock (the sim) waits for the
-            tick, so planning inside it costs no robot time there (and keeps a run reproducible).
+        plan: where steps plan: ``"worker"``, in a worker thread while the tree keeps ticking,
+            and the next rule ahead (:mod:`executive.plan_worker`, :mod:`executive.plan_ahead`);
+            ``"inline"``, inside the step's first tick. By default as ``clock`` is: the worker on
+            the wall clock, where it keeps the tick short while a rule plans; inline on a
+            lock-step clock (the sim), which waits for the tick, so planning inside it costs no
+            robot time there and a run stays reproducible.
     """
     from handloop.executive.nodes import default_registry
     from handloop.executive.trees import load_tree
@@ -144,7 +147,8 @@ def run_task(
     wall0 = time.perf_counter()
     world = WorldState(scene, robot.joint_positions(), robot=robot_model)
     ctx = Context(world, robot, clock, sensors, planner, segments, hold=hold)
-    if plan_in_worker:
+    in_worker = plans_in_worker(clock, plan)
+    if in_worker:
         ctx.worker = PlanWorker()
     ctx.services.update(services or {})
     if not containers_known:
@@ -163,8 +167,11 @@ def run_task(
     feasible = check_tree(built.root, ctx, inputs) if containers_known else None
     if feasible is not None and not feasible.ok:
         built.release()
+        if ctx.worker is not None:
+            ctx.worker.close()
         return TaskReport(task=Path(tree).stem, success=False, steps=[], plan_ms=round(feasible.ms, 2), duration_s=0.0,
                           reasons=[feasible.reason], cause=feasible.failed.cause or causes.OTHER, tree_status="NOT_STARTED", wall_s=round(time.perf_counter() - wall0, 2),
+                          plan="worker" if in_worker else "inline",
                           feasibility=feasible.as_dict())
     log = TransitionLog(log_path)
     travel = [0.0, robot.joint_positions()]
@@ -212,6 +219,7 @@ def run_task(
         plan_ms=round(sum(r.plan_ms for r in ctx.records), 2),
         duration_s=round(result.duration_s, 3),
         reasons=reasons, cause=cause, tree_status=result.status.name, ticks=result.ticks, overruns=result.overruns,
+        max_tick_ms=round(result.max_tick_ms, 2), plan="worker" if in_worker else "inline",
         wall_s=round(time.perf_counter() - wall0, 2), joint_travel_rad=round(travel[0], 4),
         log=str(log_path) if log_path else None, records=list(ctx.records),
         feasibility=feasible.as_dict() if feasible is not None else None, cancelled=result.cancelled, cycle=cycle,

@@ -558,6 +558,8 @@ class SimRobot:
 class SimClock:
     """Sim time for the tick loop: waiting advances the physics in lock-step."""
 
+    lock_step = True
+
     def __init__(self, sim: SimRobot) -> None:
         self.sim = sim
         self._dt = sim.model.opt.timestep

@@ -71,7 +71,7 @@ def reproduce(
     timeout_s: float = 120.0,
     planner: WorldStepPlanner | None = None,
     on_tick: Callable[[int], None] | None = None,
-    plan_in_worker: bool | None = None,
+    plan: str | None = None,
 ) -> RunReport:
     """Run ``task``'s tree against a fresh sim of ``scene`` until it ends; judge the result."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -104,7 +104,7 @@ def reproduce(
                        scene=scene, inputs={"source": SOURCE, "sink": SINK, "object": BLOCK, "skill": skill},
                        services=services, containers_known=use_truth, rate_hz=RATE_HZ, timeout_s=timeout_s,
                        log_path=log_path, watch=watch, on_tick=(lambda k: [h(k) for h in hooks]) if hooks else None,
-                       plan_in_worker=plan_in_worker)
+                       plan=plan)
         steps = [(r.t_start, r.t_end, r.name) for r in ran.records]
         clock.sleep_until(clock.now() + SETTLE_S)
     finally:

@@ -76,6 +76,8 @@ def test_crate_to_crate_configuration_3_succeeds_over_zenoh_judged_by_the_sim(li
         assert [s["name"] for s in report["steps"]] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
         assert report["verdict"]["success"] and report["verdict"]["collisions"] == []
         assert report["bridge"]["lost"] is None and report["bridge"]["requests_sent"] > 6
+        # A robot over zenoh: the steps plan in the worker by default, the next rule ahead of the motion.
+        assert report["plan"] == "worker" and report["planned_ahead"]["used"] >= 1, report["planned_ahead"]
         serve.send_signal(signal.SIGTERM)
         served, serve_err = serve.communicate(timeout=20)
         assert serve.returncode == 0, serve_err[-2000:]  # SIGTERM stops it cleanly

@@ -7,12 +7,13 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from py_trees.common import Status
 
 from handloop.executive.context import StepPlan
 from handloop.executive.motion.collision import HeldObject, PlanningScene
 from handloop.executive.plan_ahead import PlanAhead, mismatch
-from handloop.executive.plan_worker import PlanWorker
+from handloop.executive.plan_worker import PlanWorker, plans_in_worker
 from handloop.executive.scene import BoxPart
 from handloop.executive.segment import GripperAction
 from handloop.executive.steps import step_nodes
@@ -227,3 +228,21 @@ def test_the_tick_threads_forward_kinematics_does_not_race_the_workers():
             bad.append(1)
     t.join()
     assert bad == []
+
+
+# --- where a run plans by default ---------------------------------------------------------------
+
+def test_the_wall_clock_plans_in_the_worker_and_a_lock_step_clock_inline_unless_told():
+    from handloop.executive.bridge.robot_clock import RobotClock
+    from handloop.executive.robot import WallClock
+    from handloop.executive.standin import KinematicRobot, StandInClock
+    from handloop.sim.configurations import scene_for
+    from handloop.sim.robot import SimClock, SimRobot
+
+    wall_clocks = [WallClock(), RobotClock(robot=type("NoState", (), {"state": None, "state_age": 0.0})())]
+    lock_step = [SimClock(SimRobot.from_scene(scene_for("crate_to_crate", 1))), StandInClock(KinematicRobot(np.zeros(7), fk))]
+    assert [plans_in_worker(c) for c in wall_clocks] == [True, True]  # a robot over zenoh: run --robot, serve
+    assert [plans_in_worker(c) for c in lock_step] == [False, False]  # the sim keeps planning inline
+    assert plans_in_worker(WallClock(), "inline") is False and plans_in_worker(lock_step[0], "worker") is True
+    with pytest.raises(ValueError, match="plan must be one of inline, worker, got 'thread'"):
+        plans_in_worker(WallClock(), "thread")

@@ -97,7 +97,7 @@ def watching(*ports: int) -> Iterator[Watch]:
 def test_crate_to_crate_submitted_by_a_supervisor_succeeds_judged_by_the_sim(library, tmp_path):
     robot_port, port = free_port(), free_port()
     # The executive starts first: it serves, and says it has no robot, until the robot is there.
-    with _serve(library, robot_port, port, str(tmp_path / "tasks.db")) as serve, watching(port) as watch:
+    with _serve(library, robot_port, port, str(tmp_path / "tasks.db"), "--log-dir", str(tmp_path)) as serve, watching(port) as watch:
         wait_for(lambda: watch.executive and watch.executive[-1].state == "robot_lost", 30, "the executive to miss its robot")
         with _sim(robot_port), _task(port, "watch", "--tree", "--duration", "250") as follow:
             wait_for(lambda: watch.executive[-1].state == "idle", 120, "the executive to find its robot")
@@ -114,6 +114,9 @@ def test_crate_to_crate_submitted_by_a_supervisor_succeeds_judged_by_the_sim(lib
     assert result["judged"] and result["verdict_success"]  # the physics judge of the sim agrees
     assert [s["name"] for s in result["steps"]] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
     assert all(s["status"] == "SUCCESS" for s in result["steps"])
+    # On the robot's (wall) clock the steps planned in the worker by default, each next rule ahead.
+    feedback = [json.loads(line).get("feedback", "") for line in (tmp_path / "t1.jsonl").read_text().splitlines()]
+    assert any("(prepared ahead)" in f for f in feedback), feedback
     # The states arrived in order: seq increasing, queued -> running -> succeeded, progress never back.
     mine = [{"seq": s.seq, "status": s.status, "steps_done": s.steps_done} for s in watch.of("t1")]
     for updates in (result["updates"], mine):  # as the client printed them, and as this test saw them

@@ -26,6 +26,7 @@ def test_crate_to_crate_runs_on_a_fake_robot_against_the_wall_clock(tmp_path):
                       scene=cell.scene, inputs={"source": "crate_a", "sink": "crate_b", "object": "block_1", "skill": "s1"},
                       rate_hz=50.0, timeout_s=30.0, log_path=log)
     assert report.success and report.tree_status == "SUCCESS" and report.reasons == []
+    assert report.plan == "worker"  # the wall clock's default: steps plan while the tree ticks on
     assert [s["name"] for s in report.steps] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
     assert cell.planner.calls == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
     # Time passed on the wall clock, not in a simulation: the loop waited for the robot.

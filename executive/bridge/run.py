@@ -1,7 +1,10 @@
 """A task run against a robot served over zenoh (``handloop run --robot NAME``).
 
 The same tree, step nodes, planner and skill segments as a sim run, but the robot is a
-:class:`~handloop.executive.bridge.client.ZenohRobot`, time is the wall clock, joint state comes
+:class:`~handloop.executive.bridge.client.ZenohRobot`, time is the robot's own as its state stream
+tells it (:class:`~handloop.executive.bridge.robot_clock.RobotClock`: the wall clock's pace on a
+real arm, slower when a sim on a loaded machine falls behind), so steps plan in the worker by
+default (:mod:`handloop.executive.plan_worker`), joint state comes
 from the robot's state stream and the TCP pose from forward kinematics. Container poses come
 from the robot's camera over zenoh (``perception="camera"``, as on a cell) or from the sim's
 ground truth (``perception="truth"``, only a sim has it). At the end the run asks the robot to
@@ -24,11 +27,11 @@ from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.camera import ZenohCamera
 from handloop.executive.bridge.client import STALE_AFTER, ZenohRobot
 from handloop.executive.bridge.keys import Keys
+from handloop.executive.bridge.robot_clock import RobotClock
 from handloop.executive.bridge.truth import ZenohTruth, poses
 from handloop.executive.context import StepRecord
 from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.planning import WorldStepPlanner
-from handloop.executive.robot import WallClock
 from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.task import TaskReport, run_task
@@ -68,13 +71,14 @@ class RemoteCell:
     """
 
     def __init__(self, session: zenoh.Session, robot_name: str, scene: Scene, *, perception: str = "truth",
-                 stale_after: float = STALE_AFTER, speed: float = 1.0) -> None:
+                 stale_after: float = STALE_AFTER, speed: float = 1.0, plan: str | None = None) -> None:
         self.session, self.name, self.scene, self.perception = session, robot_name, scene, perception
         self.speed = speed  # --speed of every run (executive.motion.pace)
+        self.plan = plan  # --plan of every run (None: as the wall clock is, in the worker; executive.plan_worker)
         self.robot = ZenohRobot(session, robot_name, stale_after=stale_after)
         self.truth = ZenohTruth(session, robot_name) if perception == "truth" else None
         self.camera = ZenohCamera(session, robot_name) if perception == "camera" else None
-        self.clock = WallClock()
+        self.clock = RobotClock(self.robot)
         self._arm = ArmKinematics()
         self._services: dict | None = None
 
@@ -115,9 +119,9 @@ class RemoteCell:
         cancelled one: there is nothing to judge)."""
         report = run_task(tree, self.robot, self.clock, self.sensors, segments, WorldStepPlanner(speed=self.speed), scene=self.scene,
                           inputs=inputs, services=self.services(connect_timeout), containers_known=self.camera is None,
-                          rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path, watch=watch, **hooks)
+                          rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path, watch=watch, plan=self.plan, **hooks)
         judge = self.robot.lost is None and not report.cancelled
-        verdict = _ask_judge(self.session, self.robot, report.records, self.clock) if judge else None
+        verdict = _ask_judge(self.session, self.robot, report.records) if judge else None
         return RemoteReport(self.name, report, verdict, _bridge_figures(self.robot))
 
     def stop_if_moving(self) -> None:
@@ -136,9 +140,9 @@ class RemoteCell:
 def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene, segments: SegmentProvider, skill: str,
                roles: dict[str, str], *, perception: str = "truth", log_path: str | Path | None = None,
                timeout_s: float = 180.0, connect_timeout: float = 20.0, watch: bool = False,
-               stale_after: float = STALE_AFTER, speed: float = 1.0) -> RemoteReport:
+               stale_after: float = STALE_AFTER, speed: float = 1.0, plan: str | None = None) -> RemoteReport:
     """Run ``task``'s tree against robot ``robot_name`` (:func:`~handloop.executive.task.run_task`); ask the robot to judge it."""
-    cell = RemoteCell(session, robot_name, scene, perception=perception, stale_after=stale_after, speed=speed)
+    cell = RemoteCell(session, robot_name, scene, perception=perception, stale_after=stale_after, speed=speed, plan=plan)
     try:
         cell.wait_ready(connect_timeout)
         return cell.run(trees.path(task), segments, {**roles, "skill": skill}, log_path=log_path, timeout_s=timeout_s,
@@ -150,11 +154,10 @@ def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene,
         cell.close()
 
 
-def _ask_judge(session: zenoh.Session, robot: ZenohRobot, records: list[StepRecord], clock: WallClock) -> m.Verdict | None:
-    """The sim's verdict on the run (None from a robot that does not judge)."""
-    st = robot.state
-    offset = st.stamp - (clock.now() - robot.state_age)  # robot clock minus ours
-    spans = [m.StepSpan(name=r.name[:128], t_start=max(r.t_start + offset, 0.0), t_end=max(r.t_end + offset, 0.0)) for r in records]
+def _ask_judge(session: zenoh.Session, robot: ZenohRobot, records: list[StepRecord]) -> m.Verdict | None:
+    """The sim's verdict on the run (None from a robot that does not judge). The records are on
+    the robot's clock already (:class:`RobotClock`), the one the judge's contact log keeps."""
+    spans = [m.StepSpan(name=r.name[:128], t_start=max(r.t_start, 0.0), t_end=max(r.t_end, 0.0)) for r in records]
     return ask_judge(session, robot.name, f"{robot.executive_id}-judge", spans)
 
 
