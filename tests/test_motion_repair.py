@@ -166,3 +166,24 @@ def test_a_join_to_an_end_no_path_can_reach_gives_up_instead_of_waiting_for_ever
     worker.start()
     worker.join(120.0)  # a bound on a hang, not a speed figure (it returns in well under a second)
     assert not worker.is_alive() and got == [None]
+
+
+def test_a_join_from_a_start_a_hair_beyond_a_planning_limit_is_searched():
+    # The arm tracks a plan ending on joint 7's planning limit to within a micro-radian either
+    # side; OMPL refused such a start outright, and with it the repair of the next rule (a
+    # box_to_box move at seed 2026, placement 398, stopped half-way).
+    from handloop.executive.motion.allowed import AllowedContacts
+    from handloop.executive.motion.sampling import JointSampler
+
+    planner = TrajectoryPlanner(clearance=CLEARANCE)
+    sampler = JointSampler(planner.collision, planner.ik.lo, planner.ik.hi)
+    q_a = planner.ik.home.copy()
+    q_a[6] = planner.ik.hi[6] + 8e-7
+    q_b = planner.ik.home.copy()
+    q_b[0] += 0.5
+    path = sampler.path(q_a, q_b, PlanningScene([]), AllowedContacts())
+    assert path is not None and np.allclose(path[0], q_a) and np.allclose(path[-1], q_b)
+    lo, hi = sampler.bounds(q_a, q_b)
+    assert hi[6] == q_a[6] and np.all(hi <= planner.ik.panda.q_max)
+    q_a[3] = planner.ik.panda.q_max[3] + 0.1  # beyond the arm's own limit: never sampled into
+    assert sampler.bounds(q_a, q_b)[1][3] == planner.ik.panda.q_max[3]

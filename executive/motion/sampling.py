@@ -55,6 +55,19 @@ class JointSampler:
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         self.checks = 0  # validity checks of the last query
 
+    def bounds(self, q_a: np.ndarray, q_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint box a query samples in: the planning limits, widened to take in its two ends.
+
+        An end is where the arm stands or where an already checked path ends; the arm tracks a plan
+        that ends on a joint's planning limit to within a micro-radian or so either side (one
+        box_to_box pickup ended 8e-7 rad beyond joint 7's), and OMPL refuses a start outside its
+        box outright, which refused the repair of the rule after it. Only the ends widen it, and
+        never beyond the arm's own hard limits.
+        """
+        q_min, q_max = np.asarray(self.collision.panda.q_min, float), np.asarray(self.collision.panda.q_max, float)
+        ends = np.array([q_a, q_b], float)
+        return np.maximum(np.minimum(self.lo, ends.min(axis=0)), q_min), np.minimum(np.maximum(self.hi, ends.max(axis=0)), q_max)
+
     def path(self, q_a: np.ndarray, q_b: np.ndarray, scene: PlanningScene, allowed: AllowedContacts) -> np.ndarray | None:
         """A collision-free polyline (K, 7) from ``q_a`` to ``q_b``, shortened; None if none was found."""
         try:
@@ -71,9 +84,10 @@ class JointSampler:
         collision = self.collision
         space = ob.RealVectorStateSpace(7)
         bounds = ob.RealVectorBounds(7)
+        lo, hi = self.bounds(q_a, q_b)
         for i in range(7):
-            bounds.setLow(i, float(self.lo[i]))
-            bounds.setHigh(i, float(self.hi[i]))
+            bounds.setLow(i, float(lo[i]))
+            bounds.setHigh(i, float(hi[i]))
         space.setBounds(bounds)
         setup = og.SimpleSetup(space)
         self.checks = 0
