@@ -7,7 +7,9 @@
   empty_crate.xml, included, its tree EmptyCrate run as a SubTree. The boxes are opened once
   before the loop (PreSink, then PreSource, in the paper's order) and closed once after it
   (PostSink, then PostSource): opening and closing a lid for every object would only cost time, and the
-  lids stay open, out of the way behind the boxes, while the loop runs. A final SafeMove leaves
+  lids stay open, out of the way behind the boxes, while the loop runs. A transfer that fails is
+  recovered (the block put back, the hand out of the boxes) and retried once, as in empty_crate.xml;
+  its paths back are the failed transfer's own, so they pass the open lids as it did. A final SafeMove leaves
   at the safe height, as in box_to_box. If the loop breaks off, the lids stay open and the tree
   fails with the reason.
 

@@ -9,7 +9,10 @@
   takes the one nearest the entry first. What makes it a shelf task (in at block height, lift
   over the lip, pull out) is in the learned skill's segments, which run in the shelf's frame
   mapped to each object. A block taken out of a shelf hangs tilted from the leaning hand, so the
-  sink's places are spaced for its longer shadow (docs/objects.md).
+  sink's places are spaced for its longer shadow (docs/objects.md). A transfer that fails is
+  recovered and retried once, as in empty_crate.xml: a held block is put back into the shelf along
+  the way it came out (lift over the lip backwards), the empty hand pulled out of the shelf the way
+  it went in.
 
   Blackboard keys the caller sets: source (the shelf), sink (the crate), skill (the learned
   shelf_to_crate transfer), optionally stack (never, when_full, always); {object} is written by
