@@ -36,6 +36,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
+from handloop.executive import causes
 from handloop.executive import geometry as g
 from handloop.executive.context import Context
 from handloop.executive.grasp_footprint import GraspFootprint, grasp_blocked
@@ -63,6 +64,7 @@ class ObjectResult:
     place: int | None = None
     on: str | None = None  # the object it was set on (stacking)
     reason: str = ""
+    cause: str = ""  # the reason's cause, one of executive.causes.CAUSES ("" when nothing failed)
     lies: str | None = None  # where it was last found: a container's id, "gripper", or "outside" (both containers)
     failures: list[str] = field(default_factory=list)  # per failed attempt: the step and its unmet condition
     recovery: list[str] = field(default_factory=list)  # what was done after each (executive.recovery)
@@ -71,7 +73,7 @@ class ObjectResult:
         cycle = None if self.t_chosen is None or self.t_done is None else round(self.t_done - self.t_chosen, 3)
         return {"object": self.object, "status": self.status, "attempts": self.attempts, "place": self.place,
                 "on": self.on, "t_chosen": None if self.t_chosen is None else round(self.t_chosen, 3),
-                "cycle_s": cycle, "reason": self.reason, "lies": self.lies, "failures": list(self.failures),
+                "cycle_s": cycle, "reason": self.reason, "cause": self.cause, "lies": self.lies, "failures": list(self.failures),
                 "recovery": list(self.recovery)}
 
 
@@ -372,6 +374,7 @@ class SkipObject(_LoopNode):
         r.status, r.t_done = "skipped", self.ctx.clock.now()
         r.attempts, r.lies = attempts(self.ctx, r), lies(self.ctx.world, obj)
         r.reason = failed[-1].reason if failed else "its transfer failed"
+        r.cause = failed[-1].cause if failed else causes.OTHER
         loop.current = None
         self.feedback_message = f"{self.name}: gave up on {obj} after {r.attempts} attempt(s): {r.reason}"
         return Status.SUCCESS

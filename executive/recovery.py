@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from py_trees.common import Status
 
+from handloop.executive import causes
 from handloop.executive import geometry as g
 from handloop.executive.context import StepRecord
 from handloop.executive.object_loop import LoopNode, ObjectLoop, ObjectResult, attempts, lies, pickable
@@ -142,6 +143,7 @@ class ObjectGone(LoopNode):
         r = loop.result(obj)
         failed = last_failure(ctx, r)
         failure = failed.reason if failed is not None else "its transfer failed"
+        cause = failed.cause if failed is not None else causes.OTHER
         r.attempts = attempts(ctx, r)
         r.failures.append(f"attempt {r.attempts}: {failure}")
         r.lies = where = lies(world, obj)
@@ -152,7 +154,7 @@ class ObjectGone(LoopNode):
                 r.recovery.append(f"still in {source}: its grasp chosen again where it lies now ({np.degrees(yaw):.0f} deg)")
                 self.feedback_message = f"{self.name}: {obj} lies in {source} again; retried from there"
                 return Status.FAILURE
-            return self._settle(loop, r, "not pickable", f"{failure}; then, where it lies now in {source}: {why}")
+            return self._settle(loop, r, "not pickable", f"{failure}; then, where it lies now in {source}: {why}", cause)
         if where == sink and failed is not None and failed.name == "leave" and self._at_place(loop, sink, obj):
             return self._settle(loop, r, "moved", "")  # let go at its place; what failed came after
         T = world.blocks[obj].T_world
@@ -160,7 +162,7 @@ class ObjectGone(LoopNode):
         fell = (f"it fell into {sink}" if where == sink else f"it fell onto the table, at {at}" if where == "table"
                 else f"it fell out of {source} and {sink}, to {at}")
         r.recovery.append(fell)
-        return self._settle(loop, r, "dropped", f"{failure}; {fell}")
+        return self._settle(loop, r, "dropped", f"{failure}; {fell}", cause)
 
     def _at_place(self, loop: ObjectLoop, sink: str, obj: str) -> bool:
         """Whether ``obj`` lies at the place in the sink it was given."""
@@ -170,8 +172,8 @@ class ObjectGone(LoopNode):
         T = g.inverse(self.ctx.world.containers[sink].T_world) @ self.ctx.world.blocks[obj].T_world
         return bool(np.hypot(*(T[:2, 3] - a.T_sink_place[:2, 3])) < AT_PLACE)
 
-    def _settle(self, loop: ObjectLoop, r: ObjectResult, status: str, reason: str) -> Status:
-        r.status, r.reason, r.t_done = status, reason, self.ctx.clock.now()
+    def _settle(self, loop: ObjectLoop, r: ObjectResult, status: str, reason: str, cause: str = "") -> Status:
+        r.status, r.reason, r.cause, r.t_done = status, reason, cause, self.ctx.clock.now()
         loop.current = None
         self.feedback_message = f"{self.name}: {r.object} {status}" + (f": {reason}" if reason else "")
         return Status.SUCCESS

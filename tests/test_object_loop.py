@@ -326,7 +326,7 @@ def test_a_block_dropped_on_the_table_is_reported_and_the_loop_goes_on():
     assert report.success, report.reasons
     assert cell.dropped == [("block_1", "table")]
     r = _results(cell)["block_1"]
-    assert r["status"] == "dropped" and r["attempts"] == 1 and r["lies"] == "table"
+    assert r["status"] == "dropped" and r["attempts"] == 1 and r["lies"] == "table" and r["cause"] == "grasp lost"
     assert "it fell onto the table, at (" in r["reason"] and r["reason"].startswith("move: end state R(block_1)")
     assert _results(cell)["block_2"]["status"] == "moved"
     assert cell.loop.ended == "empty(crate_a) holds (given up on: block_1)"
@@ -371,7 +371,7 @@ def test_a_way_back_that_does_not_plan_sends_nothing_and_the_block_stays_in_the_
     assert cell.robot.width == pytest.approx(0.04)
     assert not any(n.startswith("put_back") for n in _sent(cell))
     r = _results(cell)["block_1"]
-    assert r["status"] == "skipped" and r["lies"] == "gripper"
+    assert r["status"] == "skipped" and r["lies"] == "gripper" and r["cause"] == "unreachable"
     assert r["reason"] == "put_back: not planned: put_back: sample 3 of put_back: out of reach"
     # Nothing may start with the block in the hand: the loop breaks off, the robot at rest.
     assert report.reasons == ["tree ended FAILURE: safemove: R(.) does not hold: the gripper holds block_1"]

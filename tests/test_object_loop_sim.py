@@ -89,32 +89,50 @@ class RefusedOnce(WorldStepPlanner):
 
 
 class SlipsInTransit:
-    """The sim's robot, whose held block turns slippery ``at`` (a fraction) into the first move:
+    """The sim's robot, whose held block turns slippery ``at[k]`` (a fraction) into the k-th move:
     its friction drops to 0.02 (and rules its contacts), so it slides out of the closed fingers
-    under its own weight, a real slip in physics."""
+    under its own weight, a real slip in physics; once it lies at rest out of the hand its
+    friction is as before."""
 
-    def __init__(self, sim, at: float) -> None:
-        self.sim, self.at = sim, at
-        self._move: tuple[float, float] | None = None  # when the first move began, and its duration
-        self.slipped: str | None = None
+    def __init__(self, sim, at: list[float]) -> None:
+        self.sim, self.at = sim, list(at)
+        self._move: tuple[float, float] | None = None  # when the move to slip in began, and its duration
+        self._slippery: tuple[str, int, np.ndarray, int] | None = None  # the block, its geom, friction, priority
+        self.slipped: list[str] = []
 
     def __getattr__(self, name):
         return getattr(self.sim, name)
 
     def execute(self, trajectory):
-        if trajectory.name == "move" and self._move is None:
-            self._move = (self.sim.time, trajectory.duration)
+        if trajectory.name == "move" and self.at:
+            self._move = (self.sim.time, trajectory.duration * self.at.pop(0))
         return self.sim.execute(trajectory)
 
     def status(self):
-        if self._move is not None and self.slipped is None and self.sim.time >= self._move[0] + self.at * self._move[1]:
-            held = [b for b, fingers in observe(self.sim).finger_contacts.items() if fingers]
-            m = self.sim.model
+        obs = observe(self.sim)
+        m = self.sim.model
+        if self._move is not None and self.sim.time >= sum(self._move):
+            held = [b for b, fingers in obs.finger_contacts.items() if fingers]
             geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, held[0])
-            m.geom_friction[geom] = [0.02, 0.0, 0.0]
-            m.geom_priority[geom] = 10
-            self.slipped = held[0]
+            self._slippery = (held[0], geom, m.geom_friction[geom].copy(), int(m.geom_priority[geom]))
+            m.geom_friction[geom], m.geom_priority[geom] = [0.02, 0.0, 0.0], 10
+            self.slipped.append(held[0])
+            self._move = None
+        elif self._slippery is not None:
+            block, geom, friction, priority = self._slippery
+            if not obs.finger_contacts.get(block) and obs.block_speeds[block][0] < 0.005:
+                m.geom_friction[geom], m.geom_priority[geom] = friction, priority
+                self._slippery = None
         return self.sim.status()
+
+
+def _slipping(at: list[float]):
+    hands: list[SlipsInTransit] = []
+
+    def wrap(sim):
+        hands.append(SlipsInTransit(sim, at))
+        return hands[0]
+    return hands, wrap
 
 
 def test_a_move_refused_with_the_block_held_puts_it_back_and_the_loop_goes_on(crate_skill):
@@ -132,15 +150,10 @@ def test_a_move_refused_with_the_block_held_puts_it_back_and_the_loop_goes_on(cr
 
 def test_a_block_that_slips_out_in_transit_is_reported_and_the_loop_goes_on(crate_skill):
     skill, taught = crate_skill
-    hands: list[SlipsInTransit] = []
-
-    def slippery(sim):
-        hands.append(SlipsInTransit(sim, at=0.5))
-        return hands[0]
-
+    hands, slippery = _slipping([0.5])
     r = empty_source(objects_scene(1, 3, seed=2), LibraryProvider(skills=[skill]), "crate_to_crate/crate/crate/block_1",
                      taught, config=1, robot=slippery)
-    lost = hands[0].slipped
+    lost = hands[0].slipped[0]
     objects = {o["object"]: o for o in r.objects}
     assert objects[lost]["status"] == "dropped" and objects[lost]["lies"] == "table"
     assert objects[lost]["reason"].startswith(f"move: end state R({lost}) does not hold: the gripper is empty")
@@ -149,6 +162,26 @@ def test_a_block_that_slips_out_in_transit_is_reported_and_the_loop_goes_on(crat
     assert r.moved == 2 and all(o["judged"] == "in sink" for b, o in objects.items() if b != lost)
     assert r.ended.startswith("empty(source) holds")
     obs = observe(hands[0].sim)
-    assert all(max(lin, 0.0) < 0.005 for lin, _ in obs.block_speeds.values())  # every block at rest
+    assert all(lin < 0.005 for lin, _ in obs.block_speeds.values())  # every block at rest
     assert obs.blocks[lost][2, 3] == pytest.approx(0.02, abs=0.003)  # on the table top, not on another block
     assert [c["bodies"] for c in r.collisions] == [[lost, "table"]]  # its fall, and nothing else
+
+
+def test_an_object_that_slips_in_transit_is_retried_then_reported_and_the_loop_goes_on(crate_skill):
+    skill, taught = crate_skill
+    hands, slippery = _slipping([0.0, 0.0])  # at the start of move, over the source: it falls back in
+    r = empty_source(objects_scene(1, 2, seed=1), LibraryProvider(skills=[skill]), "crate_to_crate/crate/crate/block_1",
+                     taught, config=1, robot=slippery)
+    lost = hands[0].slipped
+    assert len(lost) == 2 and lost[0] == lost[1]  # the same block, at its first and its second attempt
+    objects = {o["object"]: o for o in r.objects}
+    o = objects[lost[0]]
+    assert o["status"] == "skipped" and o["attempts"] == 2 and o["lies"] == "source"
+    assert o["reason"].startswith(f"move: end state R({lost[0]}) does not hold: the gripper is empty")
+    assert [f.split(":")[0] for f in o["failures"]] == ["attempt 1", "attempt 2"]
+    assert o["recovery"][1].startswith("still in source: its grasp chosen again")
+    other = next(b for b in objects if b != lost[0])
+    assert objects[other]["judged"] == "in sink" and r.moved == 1
+    assert r.ended == f"empty(source) holds (given up on: {lost[0]})"
+    assert all(lin < 0.005 for lin, _ in observe(hands[0].sim).block_speeds.values())  # every block at rest
+    assert {c["bodies"][0] for c in r.collisions} <= {lost[0]}  # only its falls touched anything
