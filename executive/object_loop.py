@@ -14,7 +14,8 @@ drive it, all reading and writing one :class:`ObjectLoop` (the context's ``servi
   on, with its reason).
 - ``FreePlace`` chooses the object's place in the sink (:mod:`executive.sink_places`): a free
   place of the floor's grid, or, when its ``stack`` port asks for it, on top of an object lying
-  there; it fails when no place is free: the sink is full.
+  there, and only one the object's transfer into plans (:mod:`executive.place_check`); it
+  fails when no place is free or none can be reached: the sink is full.
 - ``SkipObject`` gives up on the current object after its transfer failed twice, recording the
   failure, so the loop goes on with the next one.
 - ``LoopDone`` ends the loop: SUCCESS when it ended because the source is empty, the objects
@@ -44,7 +45,9 @@ from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, 
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Frames, GripperAction, Part, SegmentProvider
-from handloop.executive.sink_places import STACK_MODES, Place, free_places, outline_in, place_taken, places, stack_places
+from handloop.executive.place_check import PlaceCheck
+from handloop.executive.sink_places import (STACK_MODES, Place, far_to_near, free_places, outline_in, place_taken, places,
+                                            stack_places)
 from handloop.executive.trail import Trail
 
 
@@ -313,6 +316,9 @@ class FreePlace(_LoopNode):
 
     ``stack``: never (default) side by side on the floor only; when_full on top of the objects
     lying there once no floor place is free; always on top first, on the floor when no top is free.
+    With stacking, places are tried far to near from the robot's base. A place is given only when
+    the object's transfer into it plans (:mod:`executive.place_check`); one that does not is
+    passed over with its reason, and when none plans the sink is full for this object.
     """
 
     def __init__(self, args: NodeArgs) -> None:
@@ -338,25 +344,52 @@ class FreePlace(_LoopNode):
         tops = [] if full or stack == "never" else stack_places(
             grid, {b: T_sink_world @ world.blocks[b].T_world for b in c.contents}, loop.taught.size,
             c.spec.floor_z, loop.taught.symmetry)
+        if stack != "never":  # no stack between the arm and the place it reaches for
+            floor, tops = far_to_near(floor, c.T_world), far_to_near(tops, c.T_world)
         free = tops + floor if stack == "always" else floor + tops
         if not free:
             taken = {p.index: place_taken(p, fp, lying) for p in grid}
-            loop.ended = (f"full({sink}) holds: {full.detail}" if full else
-                          f"full({sink}) holds: no free place of {len(grid)} "
-                          f"({', '.join(f'{i} by {o}' for i, o in taken.items() if o)})"
-                          + ("" if stack == "never" else ", and no object there to stack on"))
-            loop.result(obj).status = "waiting"
-            loop.current = None
-            return self._fail(loop.ended)
-        place = free[0]
+            return self._full(loop, obj, f"full({sink}) holds: {full.detail}" if full else
+                              f"full({sink}) holds: no free place of {len(grid)} "
+                              f"({', '.join(f'{i} by {o}' for i, o in taken.items() if o)})"
+                              + ("" if stack == "never" else ", and no object there to stack on"))
+        place, passed, note = self._first_that_plans(a, free)
+        if place is None:
+            return self._full(loop, obj, f"full({sink}) holds for {obj}: none of the {len(free)} free places "
+                                         f"can be reached ({'; '.join(passed)})")
         a.T_sink_place = place.T_sink()
         if place.on:  # the gripper setting it down there is in the sink, if above its walls
             c.above = max(c.above, place.z + loop.taught.size[2] - c.spec.inner[2])
         r = loop.result(obj)
         r.place, r.on = place.index, place.on
         self.feedback_message = (f"{self.name}: {obj} goes to {place.describe()}, {len(floor)} of {len(grid)} floor places free"
-                                 + (f", {len(tops)} tops to stack on" if stack != "never" else ""))
+                                 + (f", {len(tops)} tops to stack on" if stack != "never" else "")
+                                 + (f"; passed over {'; '.join(passed)}" if passed else "") + note)
         return Status.SUCCESS
+
+    def _first_that_plans(self, a: Assignment, free: list[Place]) -> tuple[Place | None, list[str], str]:
+        """The first of ``free`` whose move, placedown and leave plan, the places passed over (with
+        why), and a note when the places could not be checked (the pick itself does not plan)."""
+        check = PlaceCheck(self.ctx, Roles(self._port("source"), self._port("sink"), a.object), self._port("skill"))
+        unplanned = check.pick()
+        if unplanned is not None:  # not the places' fault: the transfer's steps will fail, retry or give up
+            return free[0], [], f" (places not checked: {unplanned})"
+        passed: list[str] = []
+        for place in free:
+            a.T_sink_place = place.T_sink()
+            why = check.refusal()
+            if why is None:
+                return place, passed, ""
+            passed.append(f"{place.describe()}: {why}")
+        a.T_sink_place = None
+        return None, passed, ""
+
+    def _full(self, loop: ObjectLoop, obj: str, why: str) -> Status:
+        """The loop ends: the sink is full (for ``obj``, which stays where it is)."""
+        loop.ended = why
+        loop.result(obj).status = "waiting"
+        loop.current = None
+        return self._fail(why)
 
 
 class SkipObject(_LoopNode):
@@ -403,12 +436,12 @@ def object_loop_models() -> list[NodeModel]:
     snk = Port("sink", str, "input", True, "{sink}", "id of the sink container (I)")
     obj_in = Port("object", str, "input", True, "{object}", "id of the object o_j being moved")
     obj_out = Port("object", str, "output", True, "{object}", "the chosen object o_j")
-    skill = Port("skill", str, "input", True, "{skill}", "id of the learned skill (its approach is planned)")
+    skill = Port("skill", str, "input", True, "{skill}", "id of the learned skill (its rules are planned)")
     stack = Port("stack", str, "input", False, "{stack}",
                  f"stacking: {', '.join(STACK_MODES)} (unset: never; on top of another object only when asked)")
     return [
         NodeModel("NextObject", "Action", NextObject, (src, snk, obj_out, skill), NextObject.__doc__ or ""),
-        NodeModel("FreePlace", "Action", FreePlace, (snk, obj_in, stack), FreePlace.__doc__ or ""),
+        NodeModel("FreePlace", "Action", FreePlace, (src, snk, obj_in, skill, stack), FreePlace.__doc__ or ""),
         NodeModel("SkipObject", "Action", SkipObject, (obj_in,), SkipObject.__doc__ or ""),
         NodeModel("LoopDone", "Action", LoopDone, (snk,), LoopDone.__doc__ or ""),
     ]

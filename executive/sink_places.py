@@ -20,7 +20,10 @@ has just set down towards the robot.
 Stacking, only when asked for (:data:`STACK_MODES`): a place on top of an object lying in the
 sink (:func:`stack_places`), at the height of its top as observed, square on it, up to
 :data:`STACK_LEVELS` objects high; the floor's spacing keeps the fingers clear of the
-neighbours there too.
+neighbours there too. When stacking, places are filled far to near from the robot's base
+(:func:`far_to_near`), so a stack already standing is never between the arm and the place it
+reaches for. Whether the hand can set the object down at a place (beside a stack it may not:
+it is wider than the fingers' room) is for the planner to say (:mod:`executive.place_check`).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from handloop.executive.grasp_footprint import MARGIN, GraspFootprint, grasp_blo
 
 
 FIT_TOLERANCE = 0.0005  # m: of the margins, this much may go to fitting one more row
+ROUNDING = 1e-9  # m: how far a neighbour exactly at the grid's spacing may be off by rounding
 STACK_MODES = ("never", "when_full", "always")
 """never: side by side only; when_full: on top of the lying objects once no floor place is free;
 always: on top of a lying object first, on the floor when no top is free."""
@@ -130,7 +134,12 @@ def outline_in(T_frame_world: np.ndarray, T_world_object: np.ndarray, fp: GraspF
 
 
 def place_taken(place: Place, fp: GraspFootprint, lying: dict[str, np.ndarray], margin: float = MARGIN) -> str | None:
-    """Which object lying in the sink (id -> outline in the sink frame) takes ``place``, or None."""
+    """Which object lying in the sink (id -> outline in the sink frame) takes ``place``, or None.
+
+    The grid spaces neighbours exactly ``margin`` apart: a neighbour set down at its place leaves
+    this one free however the sums round (:data:`ROUNDING`).
+    """
+    margin -= ROUNDING
     block = fp.block(place.x, place.y, place.yaw)
     for oid, outline in lying.items():
         if not g.convex_apart(block, outline, margin):
@@ -178,3 +187,18 @@ def stack_places(grid: list[Place], objects: dict[str, np.ndarray], size: tuple[
     tops.sort()
     return [Place(len(grid) + k, float(x), float(y), yaw, yaw + turn, float(z) + STACK_CLEARANCE, oid)
             for k, (_, oid, x, y, yaw, z) in enumerate(tops)]
+
+
+def far_to_near(candidates: list[Place], T_world_sink: np.ndarray) -> list[Place]:
+    """``candidates`` ordered by the horizontal distance of their centres from the robot's base
+    (the world's origin), farthest first; places as far keep their order.
+
+    The arm reaches a place from its base. Filled far to near, every stack already standing, up
+    to two objects high, is farther out than the place the hand goes to, never between it and
+    the base, where the forearm and the hand coming down would pass over or beside it.
+    """
+    def distance(p: Place) -> float:
+        x, y = (T_world_sink @ np.array([p.x, p.y, 0.0, 1.0]))[:2]
+        return -round(float(np.hypot(x, y)), 6)  # rounded: equal distances keep the grid's order
+
+    return sorted(candidates, key=distance)

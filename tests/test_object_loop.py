@@ -170,7 +170,8 @@ def test_stacking_always_builds_stacks_two_high_then_uses_the_floor():
     assert report.success, report.reasons
     results = sorted(cell.loop.summary()["results"], key=lambda r: r["t_chosen"])
     assert [r["on"] for r in results] == [None, results[0]["object"], None]
-    assert [r["place"] for r in results] == [0, 10, 1]  # stack places are numbered after the floor's 10
+    # Far to near from the robot's base (place 1 is the grid's farthest); stack places are numbered after the floor's 10.
+    assert [r["place"] for r in results][:2] == [1, 10] and results[2]["place"] < 10
     z = {b: T[2, 3] for b, T in _in_sink(cell).items()}
     assert z[results[1]["object"]] - z[results[0]["object"]] == pytest.approx(0.044, abs=0.002)
 
