@@ -50,6 +50,7 @@ from handloop.executive.world import INSIDE_MARGIN
 
 CLEAR = 0.03  # m: a retreat ends where the TCP is this far outside every container's inner space
 OPEN_TOL = 0.005  # m: fingers opened at least this close to the taught width need no opening
+AHEAD_TOL = 1e-6  # a TCP pose this close to the observed one is where the robot is (not a prediction)
 AT_PLACE = 0.02  # m: an object that ends up this close to its place in the sink was set down there
 
 
@@ -61,6 +62,11 @@ class _Recovery(StepNode):
         loop = self.ctx.services.get(OBJECTS)
         if not isinstance(loop, ObjectLoop):
             return "fail", "no object loop in this run: there is no way back to retrace"
+        # Planning ahead (executive.plan_ahead) asks the step after leave, in the tree's first pass
+        # this one, for its plan from leave's predicted end: a recovery runs only after a failure,
+        # from where the robot then is, so it is not planned ahead (the worker stays free).
+        if float(np.abs(tcp - self.ctx.world.robot.T_world_tcp).max()) > AHEAD_TOL:
+            return "fail", "a recovery is planned from where the robot is, not ahead"
         try:
             parts, self._note = self._way(loop, tcp)
         except OffTrail as e:
