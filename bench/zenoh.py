@@ -21,10 +21,11 @@ import sys
 import time
 
 import numpy as np
+import zenoh
 
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.client import ZenohRobot
-from handloop.executive.bridge.link import open_session
+from handloop.executive.bridge.link import on_zenoh_thread, open_session
 
 ROBOT = "bench"
 
@@ -43,6 +44,21 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _state_window(session: zenoh.Session, key: str, window_s: float) -> list[tuple[int, bytes]]:
+    """Every state message of a ``window_s`` window with its arrival time (wall clock, ns).
+
+    A second subscriber beside the client's, taken where zenoh delivers the message as the
+    client's is; declared only after the pings so that it does not load the round trips.
+    """
+    arrivals: list[tuple[int, bytes]] = []
+    sub = session.declare_subscriber(key, on_zenoh_thread(lambda s: arrivals.append((time.time_ns(), s.payload.to_bytes()))))
+    try:
+        time.sleep(window_s)
+    finally:
+        sub.undeclare()
+    return list(arrivals)
+
+
 def measure(pings: int = 2000, window_s: float = 5.0) -> list[dict]:
     """Run the benchmark and return its figures."""
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
@@ -52,18 +68,13 @@ def measure(pings: int = 2000, window_s: float = 5.0) -> list[dict]:
     session = open_session(connect=[endpoint])
     try:
         robot = ZenohRobot(session, ROBOT)
-        arrivals: list[tuple[int, bytes]] = []
-        sub = session.declare_subscriber(robot.keys.state, lambda s: arrivals.append((time.time_ns(), s.payload.to_bytes())))
         try:
             robot.wait_ready(30.0)
             for _ in range(50):  # warm the path up
                 robot.ping()
             rtt = [robot.ping() * 1e6 for _ in range(pings)]
-            arrivals.clear()
-            time.sleep(window_s)
-            window = list(arrivals)
+            window = _state_window(session, robot.keys.state, window_s)
         finally:
-            sub.undeclare()
             robot.close()
     finally:
         session.close()

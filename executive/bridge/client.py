@@ -28,6 +28,7 @@ import zenoh
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.bridge.latest import Latest
+from handloop.executive.bridge.link import on_zenoh_thread
 from handloop.executive.robot import NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
 from handloop.executive.robot_model import PANDA
 
@@ -86,10 +87,13 @@ class ZenohRobot:
         self._gripper_command = NO_COMMAND
         self._ids_on_wire: dict[str, CommandId] = {}  # our commands as the wire spells them
         self._session = session
-        self._sub = session.declare_subscriber(self.keys.state, self._latest.put)
+        self._sub = session.declare_subscriber(self.keys.state, on_zenoh_thread(self._latest.put))
         self._alive_sub = session.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
         self._heartbeat_pub = session.declare_publisher(self.keys.heartbeat, express=True, priority=zenoh.Priority.REAL_TIME)
-        self._queriers = {k: session.declare_querier(self.keys.request(k), timeout=request_timeout) for k in REQUESTS}
+        # Replies as they come (no consolidation holding them until the robot's final message),
+        # requests not held for batching: a request's round trip is the robot's, not zenoh's.
+        self._queriers = {k: session.declare_querier(self.keys.request(k), timeout=request_timeout, express=True,
+                                                     consolidation=zenoh.ConsolidationMode.NONE) for k in REQUESTS}
         self._servo_pub = session.declare_publisher(self.keys.servo, express=True, priority=zenoh.Priority.REAL_TIME)
         self._servo_wire = ""  # the servo stream being sent ("" none)
         self._servo_seq = 0
@@ -302,7 +306,7 @@ class ZenohRobot:
         self.sent.append(Sent(time.monotonic(), kind, request.command))
         reply = None
         for r in self._queriers[kind].get(payload=m.encode(request)):
-            if r.ok is None or reply is not None:
+            if r.ok is None:
                 continue
             try:
                 got = m.decode(m.Reply, r.ok.payload.to_bytes())
@@ -311,6 +315,7 @@ class ZenohRobot:
                 continue
             if got.command in (request.command, ""):  # "" : the robot could not read the request
                 reply = got
+                break  # the robot's one answer: no need to wait for the end of the query
         if reply is None:
             with self._lock:
                 if self.lost is None:

@@ -11,10 +11,24 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any, Callable
 
 import zenoh
+from zenoh.handlers import Callback
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def on_zenoh_thread(callback: Callable[[Any], None]) -> Callback:
+    """``callback`` as a zenoh handler that runs on zenoh's receiving thread itself.
+
+    A plain Python callable given to zenoh-python runs on a Python thread of its own, fed through
+    a channel: one more thread wake-up per message (tens of microseconds, more on a busy or idle
+    machine). The bridge's callbacks only store and return (a payload in a :class:`Latest`, a
+    query in the control loop's queue, a heartbeat's time), so they run where the message
+    arrives. Never give it a callback that blocks or calls back into zenoh and waits.
+    """
+    return Callback(callback, indirect=False)
 
 
 class LinkError(RuntimeError):

@@ -6,10 +6,12 @@ gripper commands, stop, ping), keeps the command ids straight, and runs the hear
 The sim serves through it (``handloop.sim.serve``); a Python driver for a real arm would too.
 The robot's own command ids are mapped to the executive's (the ids on the wire).
 
-Threads: zenoh runs the callbacks, and they only enqueue (a query) or store (a heartbeat's
-arrival time). Everything that touches the robot runs on the control loop's thread, in
-:meth:`RobotServer.serve_until` and :meth:`RobotServer.publish_state`, so the robot object needs
-no locks.
+Threads: zenoh runs the callbacks on its receiving thread, and they only enqueue (a query) or
+store (a heartbeat's arrival time). Everything that touches the robot runs on the control loop's
+thread, in :meth:`RobotServer.serve_until` and :meth:`RobotServer.publish_state`, so the robot
+object needs no locks. The control loop waits for requests between its steps, so a request is
+taken as soon as it arrives (one thread wake-up), not at the next control step, and answered at
+once: replies go out ``express`` (not held for batching).
 
 Safety, robot side: no heartbeat for ``heartbeat_timeout`` (200 ms) stops the arm (the robot's
 own smooth stop) and refuses motion until heartbeats are back; a trajectory whose first sample
@@ -34,6 +36,7 @@ import zenoh
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.bridge.latest import Latest
+from handloop.executive.bridge.link import on_zenoh_thread
 from handloop.executive.robot import Action, CommandId, JointTrajectory, Robot, RobotError
 
 HEARTBEAT_TIMEOUT = 0.2  # s after the last heartbeat by which the arm is to be at rest
@@ -111,15 +114,18 @@ class RobotServer:
         self._refusal = "no heartbeat from an executive yet"
         self._assembly: _Assembly | None = None
         self._seq = 0
+        # (kind, query), put on zenoh's thread. Not a SimpleQueue: CPython 3.11's get(timeout=...) can
+        # block until the next put once the timeout has passed, and the control loop would stop.
         self._requests: queue.Queue = queue.Queue()
         self._lock = threading.Lock()  # guards the heartbeat time, written by zenoh's thread
         self._session = session
         self._state_pub = session.declare_publisher(self.keys.state, express=True, priority=zenoh.Priority.REAL_TIME,
                                                     congestion_control=zenoh.CongestionControl.DROP)
         self._entities = [
-            session.declare_subscriber(self.keys.heartbeat, self._on_heartbeat),
-            *([session.declare_subscriber(self.keys.servo, self._servo_latest.put)] if servo is not None else []),
-            *(session.declare_queryable(self.keys.request(kind), lambda q, k=kind: self._requests.put((k, q)), complete=True)
+            session.declare_subscriber(self.keys.heartbeat, on_zenoh_thread(self._on_heartbeat)),
+            *([session.declare_subscriber(self.keys.servo, on_zenoh_thread(self._servo_latest.put))] if servo is not None else []),
+            *(session.declare_queryable(self.keys.request(kind), on_zenoh_thread(lambda q, k=kind: self._requests.put((k, q))),
+                                        complete=True)
               for kind in REQUESTS),
         ]
         self._token = session.liveliness().declare_token(self.keys.alive)
@@ -159,7 +165,7 @@ class RobotServer:
                     reply = self._handle(kind, query)
                 except Exception as e:  # a broken request must not take the control loop down
                     reply = self._reply("", False, f"{kind}: internal error {type(e).__name__}: {e}")
-                query.reply(query.key_expr, m.encode(reply))
+                query.reply(query.key_expr, m.encode(reply), express=True)
 
     def check_watchdog(self) -> None:
         """Stop the arm so that it is at rest ``heartbeat_timeout`` after the last heartbeat.
