@@ -28,7 +28,6 @@ import zenoh
 from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.keys import REQUESTS, Keys
 from handloop.executive.bridge.latest import Latest
-from handloop.executive.bridge.link import on_zenoh_thread
 from handloop.executive.robot import NO_COMMAND, Action, CommandId, JointTrajectory, RobotError, RobotStatus
 from handloop.executive.robot_model import PANDA
 
@@ -87,7 +86,10 @@ class ZenohRobot:
         self._gripper_command = NO_COMMAND
         self._ids_on_wire: dict[str, CommandId] = {}  # our commands as the wire spells them
         self._session = session
-        self._sub = session.declare_subscriber(self.keys.state, on_zenoh_thread(self._latest.put))
+        # The state's callback stays on zenoh-python's own Python thread: on zenoh's receiving thread
+        # it would take the GIL 1 000 times a second on the thread that also delivers the replies,
+        # and a reply then waits behind it (round trip median 383 against 534 us, docs/performance.md).
+        self._sub = session.declare_subscriber(self.keys.state, self._latest.put)
         self._alive_sub = session.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True)
         self._heartbeat_pub = session.declare_publisher(self.keys.heartbeat, express=True, priority=zenoh.Priority.REAL_TIME)
         # Replies as they come (no consolidation holding them until the robot's final message),
