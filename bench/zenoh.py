@@ -47,8 +47,8 @@ def _free_port() -> int:
 def _state_window(session: zenoh.Session, key: str, window_s: float) -> list[tuple[int, bytes]]:
     """Every state message of a ``window_s`` window with its arrival time (wall clock, ns).
 
-    A second subscriber beside the client's, taken where zenoh delivers the message as the
-    client's is; declared only after the pings so that it does not load the round trips.
+    A second subscriber beside the client's, its arrival time taken on zenoh's receiving thread
+    (no Python thread between); declared only after the pings so that it does not load them.
     """
     arrivals: list[tuple[int, bytes]] = []
     sub = session.declare_subscriber(key, on_zenoh_thread(lambda s: arrivals.append((time.time_ns(), s.payload.to_bytes()))))
