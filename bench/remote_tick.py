@@ -85,21 +85,22 @@ def measure(runs: int = 3, perception: str = "truth", speed: float = 1.0) -> lis
     from handloop.bench.motion import taught_skill
 
     scene, skill = taught_skill(TASK)
-    out = []
-    for plan in ("inline", "worker"):
-        work: list[float] = []
-        ok = 0
-        for _ in range(runs):
+    work: dict[str, list[float]] = {"inline": [], "worker": []}
+    ok = dict.fromkeys(work, 0)
+    for _ in range(runs):
+        for plan in work:  # alternately, so both modes see the same load
             w, success = one_run(plan, perception, skill, scene, speed)
-            work += w
-            ok += success
-        ms = np.asarray(work)
+            work[plan] += w
+            ok[plan] += success
+    out = []
+    for plan in work:
+        ms = np.asarray(work[plan])
         out += [
             figure(f"tick_ms_max/{TASK} over zenoh, plan {plan}", float(ms.max()), "ms", BUDGET_MS),
             figure(f"tick_ms_p99/{TASK} over zenoh, plan {plan}", float(np.percentile(ms, 99)), "ms", BUDGET_MS),
             figure(f"tick_over_budget_share/{TASK} over zenoh, plan {plan}", 100.0 * float(np.mean(ms > BUDGET_MS)), "%"),
             figure(f"tick_count/{TASK} over zenoh, plan {plan}", float(len(ms)), "ticks"),
-            figure(f"runs_succeeded/{TASK} over zenoh, plan {plan}", 100.0 * ok / runs, "%", 100.0, higher_is_better=True),
+            figure(f"runs_succeeded/{TASK} over zenoh, plan {plan}", 100.0 * ok[plan] / runs, "%", 100.0, higher_is_better=True),
         ]
     return out
 

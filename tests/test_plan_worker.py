@@ -246,3 +246,16 @@ def test_the_wall_clock_plans_in_the_worker_and_a_lock_step_clock_inline_unless_
     assert plans_in_worker(WallClock(), "inline") is False and plans_in_worker(lock_step[0], "worker") is True
     with pytest.raises(ValueError, match="plan must be one of inline, worker, got 'thread'"):
         plans_in_worker(WallClock(), "thread")
+
+
+def test_run_and_serve_choose_where_steps_plan(capsys):
+    from handloop.cli import main
+
+    for command in ("run", "serve"):
+        with pytest.raises(SystemExit) as done:
+            main([command, "--help"])
+        assert done.value.code == 0
+        text = " ".join(capsys.readouterr().out.split())
+        assert "--plan {inline,worker}" in text and "default on the wall clock" in text
+    assert main(["run", "--task", "crate_to_crate", "--plan", "thread"]) == 2
+    assert "invalid choice: 'thread'" in capsys.readouterr().err
