@@ -57,6 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=250.0, metavar="HZ", help="--publish: hand targets per second (100-1000, default 250)")
     options.library(parser)
     parser.add_argument("--timeout", type=float, default=600.0, metavar="S", help="--record/--publish: give up after this long (default 600)")
+    parser.add_argument("--stale-after", type=float, default=0.1, metavar="S",
+                        help="--record: the robot is lost when its newest state is older than this (default 0.1)")
     zenoh_options(parser, listen=False)
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="with --robot: zenoh endpoint to listen on as well (repeatable; e.g. for a teacher that connects to the executive)")
@@ -90,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
         _check_out(args.out)
     if args.publish and args.out is not None:
         raise UsageError("--out goes with --record: the executive writes the demonstration, the teacher only teaches")
+    if not 0.0 < args.stale_after <= 10.0:
+        raise UsageError(f"--stale-after must be in (0, 10] s, got {args.stale_after:g}")
 
     def interrupt(*_):
         raise KeyboardInterrupt
@@ -147,7 +151,7 @@ def _record(args: argparse.Namespace, session) -> int:
 
     scene = scene_for(args.task, args.config)
     library = SkillLibrary(args.library)
-    robot = ZenohRobot(session, args.robot)
+    robot = ZenohRobot(session, args.robot, stale_after=args.stale_after)
     truth = ZenohTruth(session, args.robot)
     try:
         robot.wait_ready(20.0)

@@ -30,9 +30,12 @@ def test_a_teach_in_over_zenoh_records_a_demonstration_that_learns_and_reproduce
     robot, sim_port, exec_port = "teach_sim", free_port(), free_port()
     library, demo_path = tmp_path / "skills.db", tmp_path / "taught.demo.json"
     with _serve(robot, sim_port, 1) as serve:
+        # --stale-after 2: a machine too busy to keep the state stream within 100 ms must not count the
+        # robot lost (this test is about the teach-in, not the staleness limit; as in the bridge tests).
         with process(["-m", "handloop.cli", "teach", "--robot", robot, "--record", "--task", TASK,
                       "--listen", endpoint(exec_port), "--connect", endpoint(sim_port),
-                      "--library", str(library), "--out", str(demo_path), "--timeout", "150"], timeout=170) as record, \
+                      "--library", str(library), "--out", str(demo_path), "--timeout", "150",
+                      "--stale-after", "2.0"], timeout=170) as record, \
              process(["-m", "handloop.cli", "teach", "--robot", robot, "--publish", "--task", TASK, "--seed", "2",
                       "--connect", endpoint(sim_port), "--connect", endpoint(exec_port), "--timeout", "150"], timeout=170) as teacher:
             t_out, t_err = teacher.communicate(timeout=170)
