@@ -9,6 +9,7 @@ calibration. File format ``handloop.camera`` version 1 (JSON), documented in doc
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,11 +57,12 @@ class CameraModel:
         K[1, 2] = (spec.height - 1) / 2
         return cls(K=K, width=spec.width, height=spec.height, T_world=spec.T_world)
 
-    @property
+    @functools.cached_property
     def T_camera_world(self) -> np.ndarray:
-        return g.inverse(self.T_world)
+        """The world in the camera frame (read-only: computed once, every fit of a frame asks for it)."""
+        return _read_only(g.inverse(self.T_world))
 
-    @property
+    @functools.cached_property
     def focal(self) -> float:
         """Mean focal length in pixels: converts normalized-image errors to pixel errors."""
         return float(0.5 * (self.K[0, 0] + self.K[1, 1]))
@@ -78,18 +80,19 @@ class CameraModel:
         pts = np.asarray(pixels, float).reshape(-1, 1, 2)
         return cv2.undistortPoints(pts, self.K, self.dist).reshape(-1, 2)
 
-    def rays_world(self, pixels: np.ndarray) -> np.ndarray:
-        """Unit viewing directions (N, 3) in the world frame through the given pixels."""
-        n = self.normalize(pixels)
+    def rays_world(self, pixels: np.ndarray, normalized: np.ndarray | None = None) -> np.ndarray:
+        """Unit viewing directions (N, 3) in the world frame through the given pixels (or through
+        their ``normalized`` coordinates, where the caller has them already)."""
+        n = self.normalize(pixels) if normalized is None else normalized
         d = np.column_stack([n, np.ones(len(n))]) @ self.T_world[:3, :3].T
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
-    def intersect_heights(self, pixels: np.ndarray, z: np.ndarray) -> np.ndarray:
+    def intersect_heights(self, pixels: np.ndarray, z: np.ndarray, normalized: np.ndarray | None = None) -> np.ndarray:
         """World points (N, 3) where each pixel's ray meets the horizontal plane at height ``z[i]``.
 
         Rays that run parallel to or away from their plane give NaN rows.
         """
-        d = self.rays_world(pixels)
+        d = self.rays_world(pixels, normalized)
         c = self.T_world[:3, 3]
         with np.errstate(divide="ignore", invalid="ignore"):
             s = (np.asarray(z, float) - c[2]) / d[:, 2]
@@ -135,6 +138,11 @@ class CameraModel:
     @classmethod
     def load(cls, path: str | Path) -> "CameraModel":
         return cls.from_dict(read_json(path, CameraError), where=str(path))
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 # A lens whose horizontal field of view lies outside these bounds is a typo in K, not a camera

@@ -27,6 +27,7 @@ A container none of whose markers is decoded is ``not_seen``; its other verdicts
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -35,7 +36,7 @@ import numpy as np
 from handloop.executive import geometry as g
 from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.detect import Detection
-from handloop.executive.perception.estimate import MarkerView, PlanarFit, Pose2, free_pose, ippe_branches, planar_fit, planar_guess
+from handloop.executive.perception.estimate import MarkerView, PlanarFit, Pose2, free_pose, ippe_branches, normalized, planar_fit, planar_guess
 from handloop.executive.perception.limits import TrustLimits
 from handloop.executive.perception.registry import MarkerEntry, MarkerRegistry
 
@@ -134,28 +135,30 @@ def fit_lift(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, sigma
     each marker's size. So the height rests on the markers' centres (their distance and their
     parallax), the size on each marker's own corners, and both are told apart.
     """
-    Q = np.vstack([v.points for v in views])
-    centres = np.vstack([np.repeat(v.points.mean(axis=0, keepdims=True), 4, axis=0) for v in views])
+    Q = np.concatenate([v.points for v in views])
+    centres = np.repeat(np.array([v.centre for v in views]), 4, axis=0)
     # As the planar fit: undistorted normalized coordinates, residuals in (undistorted) pixels.
-    obs = camera.normalize(np.vstack([v.pixels for v in views]))
+    obs = normalized(views, camera)
     T_cw = camera.T_camera_world
     f = camera.focal
     R_cw, t_cw = T_cw[:3, :3], T_cw[:3, 3]
 
+    offsets, centres_t, R_t = Q - centres, centres.T, R_cw.T.copy()
+    # d Pc / d p per corner (corner, camera axis, parameter): x, y and height move every corner
+    # along a world axis, the same for all; yaw and size are filled in per evaluation.
+    dPc = np.empty((len(Q), 3, 5))
+    dPc[:, :, 0], dPc[:, :, 1], dPc[:, :, 3] = R_cw[:, 0], R_cw[:, 1], R_cw[:, 2]
+
     def residuals(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel residuals (2N,) at p = (x, y, yaw, height, relative size) and their Jacobian (2N, 5)."""
-        Rz = g.rot_z(p[2])[:3, :3]
-        arm = Rz @ ((Q - centres) * (1.0 + p[4])).T  # (3, N): corner about its marker's centre, turned
-        W = (Rz @ centres.T + arm).T + [p[0], p[1], p[3]]  # world corners
-        Pc = W @ R_cw.T + t_cw
+        x, y, yaw, height, size = p.tolist()
+        Rz = g.rot_z(yaw)
+        arm = Rz @ (offsets * (1.0 + size)).T  # (3, N): corner about its marker's centre, turned
+        W = (Rz @ centres_t + arm).T + (x, y, height)  # world corners
+        Pc = W @ R_t + t_cw
         uv = Pc[:, :2] / Pc[:, 2:3]
-        dW = np.zeros((len(Q), 3, 5))  # corner, world axis, parameter
-        dW[:, 0, 0] = 1.0
-        dW[:, 1, 1] = 1.0
-        dW[:, 0, 2], dW[:, 1, 2] = -(W[:, 1] - p[1]), W[:, 0] - p[0]
-        dW[:, 2, 3] = 1.0
-        dW[:, :, 4] = arm.T / (1.0 + p[4])
-        dPc = np.einsum("ij,njk->nik", R_cw, dW)
+        dPc[:, :, 2] = np.column_stack([y - W[:, 1], W[:, 0] - x]) @ R_t[:2]  # turning about the z axis
+        dPc[:, :, 4] = (arm.T / (1.0 + size)) @ R_t  # growing about the marker's centre
         J = (f / Pc[:, 2])[:, None, None] * (dPc[:, :2, :] - uv[:, :, None] * dPc[:, 2:3, :])
         return (f * (uv - obs)).ravel(), J.reshape(-1, 5)
 
@@ -170,9 +173,9 @@ def fit_lift(views: list[MarkerView], camera: CameraModel, fit: PlanarFit, sigma
     s = max(float(np.sqrt(r @ r / max(r.size - 5, 1))), sigma_floor_px)
     cov = s ** 2 * np.linalg.pinv(J.T @ J)
     # The size change in pixels: half a marker's side times the relative change, per marker.
-    sides = [float(np.linalg.norm(v.pixels - np.roll(v.pixels, 1, axis=0), axis=1).mean()) for v in views]
+    sides = [v.side_px for v in views]
     shift = float(p[4] * np.mean(sides) / 2)
-    unshifted = [MarkerView(v.entry, v.pixels - p[4] * (v.pixels - v.pixels.mean(axis=0))) for v in views]
+    unshifted = [MarkerView(v.entry, v.pixels - p[4] * (v.pixels - v.pixels.sum(axis=0) / len(v.pixels))) for v in views]
     return Lift(float(p[3]), float(np.sqrt(max(cov[3, 3], 0.0))), shift, unshifted)
 
 
@@ -242,10 +245,10 @@ def _off_plane(views: list[MarkerView], camera: CameraModel, fit: PlanarFit) -> 
     T = free_pose(views, camera, fit.T_world)
     if T is None:
         return float("nan"), float("nan"), np.full(3, np.nan)
-    Q = np.vstack([v.points for v in views])
-    z = (Q @ T[:3, :3].T + T[:3, 3])[:, 2]
-    height = float(np.mean(z - Q[:, 2]))
-    tilt = float(np.degrees(np.arccos(np.clip(T[2, 2], -1.0, 1.0))))
+    Q = np.concatenate([v.points for v in views])
+    z = Q @ T[2, :3] + T[2, 3]
+    height = float((z - Q[:, 2]).sum() / len(Q))  # the mean
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(T[2, 2])))))
     return height, tilt, T[:3, 2].copy()
 
 
@@ -273,7 +276,7 @@ def _height_resolution(views: list[MarkerView], camera: CameraModel, bias_px: fl
     nearer (the tilt of the free pose absorbs little of it).
     """
     px = np.vstack([v.pixels for v in views])
-    side = float(np.mean([np.linalg.norm(v.pixels - np.roll(v.pixels, 1, axis=0), axis=1).mean() for v in views]))
+    side = float(np.mean([v.side_px for v in views]))
     Q = np.vstack([v.points for v in views])
     T_cw = camera.T_camera_world
     depth = float(np.nanmean(camera.intersect_heights(px, Q[:, 2]) @ T_cw[2, :3] + T_cw[2, 3]))

@@ -84,8 +84,9 @@ def _around(corners: list[np.ndarray], shape: tuple[int, ...]) -> tuple[int, int
     max(2 px, a tenth of the side) (:mod:`edges`); a quarter of the side plus 4 px covers that
     and the interpolation's neighbours. Where the box meets the image's border it is the border.
     """
-    P = np.vstack(corners)
-    side = max(float(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1).max()) for c in corners)
+    C = np.array(corners)  # (M, 4, 2)
+    P = C.reshape(-1, 2)
+    side = float(np.linalg.norm(C - C[:, [3, 0, 1, 2]], axis=2).max())
     pad = 0.25 * side + 4.0
     (x0, y0), (x1, y1) = np.floor(P.min(axis=0) - pad), np.ceil(P.max(axis=0) + pad) + 1
     h, w = shape[:2]

@@ -18,6 +18,7 @@ profile lengths and sample counts; the shorter ones are padded and the padding w
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import cv2
@@ -87,7 +88,8 @@ def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0
     outward = (n * (0.5 * (a + b) - c.mean(axis=1)[:, None, :])).sum(axis=2) < 0
     n = np.where(outward[..., None], -n, n)  # normals point out of the square, towards the white surround
     reach = np.maximum(1.5, REACH * length.mean(axis=1) / modules)  # (M,)
-    n_off = np.array([len(np.arange(-r, r + 1e-9, STEP)) for r in reach.tolist()])  # profile samples per marker
+    # Profile samples per marker: the length of np.arange(-r, r + 1e-9, STEP), without building it.
+    n_off = np.array([math.ceil((r + 1e-9 + r) / STEP) for r in reach.tolist()])
     offsets = -reach[:, None] + np.arange(n_off.max())[None, :] * STEP + shift  # (M, K), padded past n_off
     first, last = offsets[:, 0], offsets[np.arange(m), n_off - 1]
     # Keep clear of the corners, where the other edge's blur bends the profile.
@@ -98,18 +100,22 @@ def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0
     on_edge = j[None, :] < count[:, None]
     ts = margin[..., None] + along[:, None, :] * (length - 2 * margin)[..., None]  # (M, 4, S)
     base = a[:, :, None, :] + ts[..., None] * d[:, :, None, :]  # (M, 4, S, 2)
-    # Sample points base + offset * normal, (M, 4, S, K) for x and for y, as remap's float32 maps.
-    mx, my = (base[..., i, None] + offsets[:, None, None, :] * n[:, :, None, None, i] for i in (0, 1))
-    shape = (-1, offsets.shape[1])
-    # Into the part's pixels after rounding to float32 (exact for a whole-pixel shift): the same
-    # sample positions as in the whole image.
+    # Sample points base + offset * normal, (M, 4, S, K) for x and for y, as remap's float32 maps
+    # (summed in float64 and rounded once, straight into the float32 map: no float64 copy).
+    shape = (m, 4, len(j), offsets.shape[1])
     x0, y0 = np.float32(origin[0]), np.float32(origin[1])
-    prof = cv2.remap(gray, mx.reshape(shape).astype(np.float32) - x0, my.reshape(shape).astype(np.float32) - y0,
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.reshape(m, 4, len(j), offsets.shape[1]).astype(float)
+    maps = []
+    for i, o in ((0, x0), (1, y0)):
+        sample = np.empty(shape, np.float32)
+        np.add(base[..., i, None], offsets[:, None, None, :] * n[:, :, None, None, i], out=sample, casting="unsafe")
+        # Into the part's pixels after rounding to float32 (exact for a whole-pixel shift): the
+        # same sample positions as in the whole image.
+        np.subtract(sample, o, out=sample)
+        maps.append(sample.reshape(-1, shape[3]))
+    prof = cv2.remap(gray, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(shape)
     # Dark and light levels: each edge's median over its profiles' first and last three samples.
     ends = np.stack([np.arange(3)[None, :].repeat(m, 0), n_off[:, None] - 3 + np.arange(3)[None, :]])  # (2, M, 3)
-    levels = np.take_along_axis(prof[None], ends[:, :, None, None, :], axis=4)  # (2, M, 4, S, 3)
+    levels = np.take_along_axis(prof[None], ends[:, :, None, None, :], axis=4).astype(float)  # (2, M, 4, S, 3)
     mask = np.broadcast_to(on_edge[:, None, :, None], levels.shape[1:]).reshape(m * 4, -1)
     dark, light = (_median(x.reshape(m * 4, -1), mask).reshape(m, 4) for x in levels)
     contrast = light - dark
@@ -118,8 +124,11 @@ def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0
     # window [o0, o1] leaves (o1 - e) of brightness, whatever the blur, and unlike a half-level
     # crossing on interpolated samples it does not depend on where the edge falls between pixel
     # centres (which biases edges that run along the pixel grid by up to 0.15 px).
+    # In one float64 array, in place (the samples are float32; float64 arithmetic as before).
+    norm = np.subtract(prof, dark[..., None, None], dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        norm = np.clip((prof - dark[..., None, None]) / contrast[..., None, None], -0.5, 1.5)
+        np.divide(norm, contrast[..., None, None], out=norm)
+    np.clip(norm, -0.5, 1.5, out=norm)
     # Trapezoid rule within each marker's own window: weight 1/2 at its ends, 1 inside, 0 past it.
     k = np.arange(offsets.shape[1])[None, :]
     weight = np.where((k == 0) | (k == n_off[:, None] - 1), 0.5, 1.0) * (k < n_off[:, None])

@@ -12,6 +12,7 @@ File format ``handloop.markers`` version 1 (JSON), documented in docs/perception
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,12 +42,26 @@ class MarkerEntry:
     T: np.ndarray
 
     def corners(self) -> np.ndarray:
-        """The printed square's corners (4, 3) in the container frame, in ArUco's order.
+        """The printed square's corners (4, 3) in the container frame, in ArUco's order (read-only:
+        computed once per entry, as every fit of every frame asks for them).
 
         ArUco reports corners clockwise from the printed image's top left: top left, top right,
         bottom right, bottom left, which is also what ``SOLVEPNP_IPPE_SQUARE`` expects.
         """
-        return (self.T @ np.column_stack([marker_corners(self.size), np.ones(4)]).T).T[:, :3]
+        return self._corners
+
+    @functools.cached_property
+    def _corners(self) -> np.ndarray:
+        c = (self.T @ np.column_stack([self.square, np.ones(4)]).T).T[:, :3]
+        c.flags.writeable = False
+        return c
+
+    @functools.cached_property
+    def square(self) -> np.ndarray:
+        """:func:`marker_corners` of the marker's size (read-only, computed once)."""
+        c = marker_corners(self.size)
+        c.flags.writeable = False
+        return c
 
 
 def marker_corners(size: float) -> np.ndarray:
