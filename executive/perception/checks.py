@@ -215,14 +215,15 @@ def _consensus(views: list[MarkerView], singles: dict[int, PlanarFit], limits: T
     if len(views) == 1:
         return views, (), ""
     n = len(views)
-    agree = np.array([[_agree(singles[a.entry.id].pose, singles[b.entry.id].pose, limits) for b in views] for a in views])
-    best = int(np.argmax(agree.sum(axis=1)))
-    if agree[best].all():
+    agree = [[_agree(singles[a.entry.id].pose, singles[b.entry.id].pose, limits) for b in views] for a in views]
+    votes = [sum(row) for row in agree]
+    best = votes.index(max(votes))  # the first of the most agreed with
+    if votes[best] == n:
         return views, (), ""
-    if 2 * int(agree[best].sum()) > n:
-        kept = [v for j, v in enumerate(views) if agree[best, j]]
-        return kept, tuple(v.entry.id for j, v in enumerate(views) if not agree[best, j]), ""
-    a, b = views[0], views[int(np.argmin(agree[0]))]
+    if 2 * votes[best] > n:
+        kept = [v for j, v in enumerate(views) if agree[best][j]]
+        return kept, tuple(v.entry.id for j, v in enumerate(views) if not agree[best][j]), ""
+    a, b = views[0], views[agree[0].index(False)]
     dpos, dyaw = _difference(singles[a.entry.id].pose, singles[b.entry.id].pose)
     return [], (), (f"markers {a.entry.id} and {b.entry.id} disagree by {dyaw:.1f} deg and {dpos * 1000:.0f} mm "
                     "on where the container stands (one printed upside down, moved, or registered wrong?)")

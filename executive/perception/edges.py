@@ -114,10 +114,12 @@ def _refine_once(gray: np.ndarray, c: np.ndarray, modules: int, shift: float = 0
         maps.append(sample.reshape(-1, shape[3]))
     prof = cv2.remap(gray, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(shape)
     # Dark and light levels: each edge's median over its profiles' first and last three samples.
-    ends = np.stack([np.arange(3)[None, :].repeat(m, 0), n_off[:, None] - 3 + np.arange(3)[None, :]])  # (2, M, 3)
-    levels = np.take_along_axis(prof[None], ends[:, :, None, None, :], axis=4).astype(float)  # (2, M, 4, S, 3)
-    mask = np.broadcast_to(on_edge[:, None, :, None], levels.shape[1:]).reshape(m * 4, -1)
-    dark, light = (_median(x.reshape(m * 4, -1), mask).reshape(m, 4) for x in levels)
+    # The first three are the same for every marker, the last three end at each one's own window:
+    # both sets in one array, (2 M 4, S 3), for one row-wise median.
+    last3 = np.take_along_axis(prof, (n_off[:, None] - 3 + np.arange(3)[None, :])[:, None, None, :], axis=3)
+    levels = np.concatenate([prof[..., :3], last3]).reshape(2 * m * 4, -1).astype(float)
+    mask = np.broadcast_to(on_edge[:, None, :, None], (m, 4, len(j), 3)).reshape(m * 4, -1)
+    dark, light = _median(levels, np.concatenate([mask, mask])).reshape(2, m, 4)
     contrast = light - dark
     good &= contrast.min(axis=1) >= MIN_CONTRAST  # no contrast: occluded, overexposed, or not a marker edge
     # Edge position from the area under the normalized profile: a step at offset e in the
