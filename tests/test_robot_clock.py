@@ -63,7 +63,9 @@ def test_sleep_until_waits_for_the_robots_time_not_the_wall_clocks(monkeypatch):
     clock.sleep_until(5.1)
     waited = time.monotonic() - t0
     assert clock.now() >= 5.1
-    assert waited >= 0.1  # it did not return after the 70 ms the wall clock alone would have taken
+    # The robot's 5.0 plus the wall time since that state reaches 5.1 after 100 ms (give or take the
+    # timer's grain: 99.9 ms was seen); the estimate before the state, 5.03, would have given 70 ms.
+    assert waited >= 0.09
 
 
 def test_a_robot_whose_clock_stops_is_still_timed_at_the_slowest_rate():
