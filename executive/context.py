@@ -7,7 +7,7 @@ MuJoCo sim, a zenoh robot or the kinematic stand-in of the unit tests.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Protocol, TypeVar
 
 import numpy as np
 
@@ -15,6 +15,8 @@ from handloop.executive.robot import Clock, JointTrajectory, Robot
 from handloop.executive.rules import Roles
 from handloop.executive.segment import GripperAction, Part, SegmentProvider
 from handloop.executive.world import Observation, WorldState
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -89,6 +91,11 @@ class Context:
     def held(self) -> bool:
         """Whether a step that is about to begin must wait (the run is paused between steps)."""
         return self.hold is not None and self.hold()
+
+    def plan_now(self, job: Callable[[], T]) -> T:
+        """Run planning ``job`` now and return its result: on the worker's thread when the run has
+        one (the planner is not thread-safe, so it never runs beside a worker's job), else here."""
+        return job() if self.worker is None else self.worker.run(job)
 
     def refresh(self) -> None:
         """Re-derive the world state from a fresh observation."""

@@ -300,7 +300,7 @@ def _approach_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, ya
         def plan():
             return ctx.planner.plan_step("approach", parts, ctx.world.robot.q, ctx.world, roles)
 
-        plan() if ctx.worker is None else ctx.worker.run(plan)  # never beside a job in the worker
+        ctx.plan_now(plan)
     except Exception as e:  # any refusal means: not this object, not now
         return str(e) or type(e).__name__
     finally:

@@ -101,7 +101,7 @@ class PlaceCheck:
                 def job(step=step, parts=parts, q=q, scene=scene):
                     return planner.plan_from(step, parts, q, scene, self.roles)
 
-                plan = job() if ctx.worker is None else ctx.worker.run(job)  # never beside a job in the worker
+                plan = ctx.plan_now(job)
             except Exception as e:  # any refusal means: not this place
                 why = str(e) or type(e).__name__
                 return (why if why.startswith(f"{step}:") else f"{step}: {why}"), state

@@ -40,10 +40,10 @@ from handloop.executive import causes
 from handloop.executive import geometry as g
 from handloop.executive.context import StepRecord
 from handloop.executive.object_loop import LoopNode, ObjectLoop, ObjectResult, attempts, lies, pickable
-from handloop.executive.registry import NodeModel, Port
+from handloop.executive.registry import NodeModel
 from handloop.executive.rules import RECOVERY_RULES, Roles
 from handloop.executive.segment import CartesianPath, Frames, GripperAction, Part
-from handloop.executive.steps import StepNode, step_model
+from handloop.executive.steps import StepNode, role_ports, step_model
 from handloop.executive.object_frames import OBJECTS
 from handloop.executive.trail import TRANSFER, OffTrail, first_before, nearest, retrace, samples
 from handloop.executive.world import INSIDE_MARGIN
@@ -200,9 +200,5 @@ RECOVERY_STEPS: dict[str, type[StepNode]] = {cls.rule.step: cls for cls in (PutB
 
 def recovery_models() -> list[NodeModel]:
     """Node models of the recovery, for the registry and Groot2."""
-    ports = (Port("source", str, "input", True, "{source}", "id of the source container (O)"),
-             Port("sink", str, "input", True, "{sink}", "id of the sink container (I)"),
-             Port("object", str, "input", True, "{object}", "id of the object o_j whose transfer failed"),
-             Port("skill", str, "input", True, "{skill}", "id of the learned skill (its approach is planned again)"))
     return [*(step_model(cls) for cls in RECOVERY_STEPS.values()),
-            NodeModel("ObjectGone", "Action", ObjectGone, ports, ObjectGone.__doc__ or "")]
+            NodeModel("ObjectGone", "Action", ObjectGone, role_ports(), ObjectGone.__doc__ or "")]

@@ -522,10 +522,15 @@ def step_models() -> list[NodeModel]:
     return [step_model(cls) for cls in STEP_CLASSES.values()]
 
 
+def role_ports(required: Callable[[str], bool] = lambda _: True) -> tuple[Port, ...]:
+    """The ports ``source``, ``sink``, ``object`` and ``skill`` (:data:`ROLE_PORTS`), each read from
+    the blackboard key of its name; ``required(name)`` says which a tree must give."""
+    return tuple(Port(n, str, "input", required(n), f"{{{n}}}", _PORT_DOC[n]) for n in ROLE_PORTS)
+
+
 def step_model(cls: type[StepNode]) -> NodeModel:
     """The node model of step node class ``cls``: the role ports, and its rule in the description."""
     rule = cls.rule
-    ports = tuple(Port(n, str, "input", n in rule.needs or n == "skill", f"{{{n}}}", _PORT_DOC[n])
-                  for n in ROLE_PORTS)
+    ports = role_ports(lambda n: n in rule.needs or n == "skill")
     doc = f"{rule.step}: {rule.text()} ({rule.frame} frame). {cls.__doc__}"
     return NodeModel(cls.__name__, "Action", lambda a, c=cls: c(a), ports, doc)
