@@ -16,6 +16,7 @@ from handloop.cli import objects_demo, options, reproduction
 from handloop.cli.errors import UsageError
 from handloop.cli.reproduction import HEADER, row, say
 from handloop.sim.configurations import CONFIGURATIONS, LOOP_TASKS, MAX_OBJECTS, TASKS
+from handloop.sim.styles import STYLES
 
 NAME = "demo"
 HELP = "teach, learn and reproduce a task in the sim (the main job)"
@@ -27,9 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "empty_crate, empty_box, empty_shelf: teach one transfer and empty the source of --objects blocks")
     parser.add_argument("--objects", type=int, default=None, metavar="N",
                         help=f"loop tasks: blocks in the source, 1-{MAX_OBJECTS} (default 6, or as many as the source "
-                             "holds when fewer: a box 3, the shelf 3), placed by --seed")
+                             "holds when fewer: a box 3, the shelf 3), placed by --layout-seed")
     parser.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the scripted teacher's human timing and tremor")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the teacher's human timing and tremor (and of a 'random' --style; default 0)")
+    parser.add_argument("--style", default="scripted", choices=[*STYLES, "random"],
+                        help="the teacher's style (docs/teacher.md); 'random' draws every parameter with --seed "
+                             "(default scripted)")
     reproduction.add_arguments(parser)
     objects_demo.add_arguments(parser)
 
@@ -51,7 +56,7 @@ def _demo_task(task: str, configs: tuple[int, ...], library, args: argparse.Name
 
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            skills = reproduction.teach_and_learn(task, library, args.seed, Path(tmp))
+            skills = reproduction.teach_and_learn(task, library, args.seed, Path(tmp), args.style)
         except TeachError as e:
             say(f"handloop demo: teach-in of {task} failed: {e}")  # the other task kinds still run
             return []
@@ -80,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
         if args.video or args.unsegmented:
             raise UsageError(f"--task {args.task} runs without video, with segmented skills only")
         return objects_demo.run(args, configs, SkillLibrary(args.library))
+    if args.layout_seed is not None:
+        raise UsageError(f"--layout-seed places the blocks of a loop task ({', '.join(LOOP_TASKS)}), not of {args.task}")
     tasks = TASKS if args.task == "all" else (args.task,)
     library = SkillLibrary(args.library)
     results = {task: _demo_task(task, configs, library, args) for task in tasks}

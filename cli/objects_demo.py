@@ -1,10 +1,11 @@
 """``handloop demo --task empty_crate|empty_box|empty_shelf``: one taught transfer, then the source
 emptied block by block.
 
-The scripted teacher demonstrates the loop task's transfer (crate_to_crate, box_to_box,
-shelf_to_crate) once in configuration 1; it is learned into the skill library, and the loop task's
-tree (``trees/<task>.xml``) replays it for every block of a seeded scene in each configuration,
-judged block by block by physics. ``--stack`` lets it set blocks on top of those in the sink.
+The scripted teacher (in ``--style``, with ``--seed``) demonstrates the loop task's transfer
+(crate_to_crate, box_to_box, shelf_to_crate) once in configuration 1; it is learned into the skill
+library, and the loop task's tree (``trees/<task>.xml``) replays it for every block of a scene
+drawn from ``--layout-seed`` (default ``--seed``) in each configuration, judged block by block by
+physics. ``--stack`` lets it set blocks on top of those in the sink.
 """
 
 from __future__ import annotations
@@ -25,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stack", default="never", choices=("never", "when_full", "always"),
                         help="loop tasks: set blocks on top of those in the sink (two high): never (default), "
                              "when_full (once no floor place is free), always (on top first)")
+    parser.add_argument("--layout-seed", type=int, default=None, metavar="S",
+                        help="loop tasks: seed of the blocks' layout in the source, apart from the teacher's "
+                             "(default: --seed)")
     parser.add_argument("--small-sink", action="store_true",
                         help="loop tasks: the sink is the standard 20 x 16 cm crate (3 places side by side) "
                              "instead of the loop's 26 x 24 cm one")
@@ -84,11 +88,12 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
 
     transfer = LOOP_TASKS[args.task]
     n = args.objects if args.objects is not None else default_objects(args.task)
+    layout = args.seed if args.layout_seed is None else args.layout_seed
     sink_inner = STANDARD_SINK if args.small_sink else None
-    objects_scene(configs[0], n, args.seed, args.task, args.stack != "never", sink_inner)  # refused before teaching
+    objects_scene(configs[0], n, layout, args.task, args.stack != "never", sink_inner)  # refused before teaching
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            skills = reproduction.teach_and_learn(transfer, library, args.seed, Path(tmp))
+            skills = reproduction.teach_and_learn(transfer, library, args.seed, Path(tmp), args.style)
         except TeachError as e:
             say(f"handloop demo: teach-in of {transfer} failed: {e}")
             return 1
@@ -99,7 +104,7 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     reports = []
     for i, k in enumerate(configs, 1):
         log = str(Path(args.log).with_suffix("")) + f"_{args.task}_config{k}.jsonl" if args.log else None
-        scene = objects_scene(k, n, args.seed, args.task, stack=args.stack != "never", sink_inner=sink_inner)
+        scene = objects_scene(k, n, layout, args.task, stack=args.stack != "never", sink_inner=sink_inner)
         r = empty_source(scene, reproduction.provider(library, False), skill, taught, task=args.task, stack=args.stack,
                          config=k, log_path=log, perception=args.perception)
         reports.append(r)
@@ -109,7 +114,9 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
         print(json.dumps([r.as_dict() for r in reports], indent=1))
     else:
         stacking = "" if args.stack == "never" else f", stacking {args.stack}"
-        print(f"\n{args.task}: {n} blocks (seed {args.seed}{stacking}), one {transfer} transfer taught in configuration 1"
+        teacher = f"teacher {args.style} seed {args.seed}"
+        print(f"\n{args.task}: {n} blocks (layout seed {layout}{stacking}), one {transfer} transfer taught in configuration 1 "
+              f"({teacher})"
               f"{', blocks and containers located by the camera' if args.perception == 'camera' else ''}")
         print(HEADER)
         for r in reports:

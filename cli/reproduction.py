@@ -38,15 +38,17 @@ def provider(library, unsegmented: bool):
     return UnsegmentedProvider(library) if unsegmented else LibraryProvider(library)
 
 
-def teach_and_learn(task: str, library, seed: int, workdir: Path) -> dict[str, str]:
-    """Demonstrate ``task`` once in configuration 1, learn it, store it; skill ids by variant."""
+def teach_and_learn(task: str, library, seed: int, workdir: Path, style: str = "scripted") -> dict[str, str]:
+    """Demonstrate ``task`` once in configuration 1 in the teacher's ``style`` (:mod:`handloop.sim.styles`;
+    ``random`` drawn with ``seed``), learn it, store it; skill ids by variant."""
     from handloop.sim.teacher import teach
     from handloop.skills.learn import learn_file
 
     demo_path = workdir / f"{task}.demo.json"
     t0 = time.perf_counter()
-    say(f"teach: the scripted teacher demonstrates {task} in configuration 1 ...")
-    teach(task, config=1, seed=seed, out=demo_path)
+    who = "the scripted teacher" if style == "scripted" else f"the teacher in style {style}"
+    say(f"teach: {who} demonstrates {task} in configuration 1 (seed {seed}) ...")
+    teach(task, config=1, seed=seed, out=demo_path, style=style)
     say(f"teach: recorded {demo_path} in {time.perf_counter() - t0:.1f} s")
     learned = learn_file(demo_path)
     ids = library.add(learned.skill, learned.baseline)

@@ -29,6 +29,8 @@ BAD = [
     ("demo --task empty_box --objects 4 --library {d}/s.db", 1,
      "handloop demo: 4 blocks do not fit in a 20 x 16 cm box with room for the open fingers around each (at most 3)"),
     ("demo --task empty_crate --stack sideways", 2, "handloop demo: argument --stack: invalid choice: 'sideways'"),
+    ("demo --task empty_crate --style nobody", 2, "handloop demo: argument --style: invalid choice: 'nobody'"),
+    ("demo --layout-seed 3 --library {d}/s.db", 2, "handloop demo: --layout-seed places the blocks of a loop task (empty_crate"),
     ("teach --task crate_to_crate --out {d}/adir", 1, "handloop teach: --out {d}/adir is a directory"),
     ("teach --task crate_to_crate --out {d}/none/x.json", 1, "handloop teach: --out {d}/none/x.json: folder {d}/none does not exist"),
     ("teach --task crate_to_crate --config 12 --out {d}/x.json", 2, "handloop teach: argument --config: invalid choice: 12"),
