@@ -68,7 +68,7 @@ class ObjectResult:
     on: str | None = None  # the object it was set on (stacking)
     reason: str = ""
     cause: str = ""  # the reason's cause, one of executive.causes.CAUSES ("" when nothing failed)
-    lies: str | None = None  # where it was last found: a container's id, "gripper", or "outside" (both containers)
+    lies: str | None = None  # where it was last found: a container's id, "gripper", "table", "outside", "unknown" (lost)
     failures: list[str] = field(default_factory=list)  # per failed attempt: the step and its unmet condition
     recovery: list[str] = field(default_factory=list)  # what was done after each (executive.recovery)
 
@@ -168,9 +168,12 @@ def attempts(ctx: Context, r: ObjectResult) -> int:
 
 def lies(world, obj: str) -> str:
     """Where ``obj`` is now, as the world observes it: in the gripper, in a container (its id), on
-    the "table" (outside every container, resting on the table top, z = 0), or "outside" (else)."""
+    the "table" (outside every container, resting on the table top, z = 0), "outside" (else), or
+    "unknown" (lost: it slipped out of the hand and no observation has found it since)."""
     if world.robot.holding == obj:
         return "gripper"
+    if world.blocks[obj].lost:
+        return "unknown"
     inside = next((cid for cid, c in world.containers.items() if obj in c.contents), None)
     if inside is not None:
         return inside

@@ -8,9 +8,22 @@ state (``located(crate_a)``) instead of driving into a wall at a stale pose.
 
 Where the run also has an object perception service (``services["object_perception"]``,
 :class:`executive.perception.objects.ObjectLocator`), the node then locates every object in the
-located containers and writes their poses into the world state; an object it cannot locate
-(not seen, or rejected with the reason) fails the node, as a container does. The object loop
-observes at the start of every cycle, so each transfer starts from a fresh picture.
+located containers and on the table around them, and writes their poses into the world state.
+What it does not find is weighed against what the world knows:
+
+- a block hidden under one seen stacked on it (one block higher, over its last known pose) keeps
+  its last known pose;
+- a block seen stacked on another must stand over a block the world knows there (the one below
+  is hidden under it): a block seen one block high with nothing under it is rejected (a marker of
+  another size seen on the floor looks exactly so);
+- a block already *lost* (it slipped out of the hand unseen, :attr:`executive.world.BlockState.lost`)
+  and still not found stays lost, and the node says so and goes on: the loop reports it
+  (:class:`executive.recovery.ObjectGone`) instead of ending on it;
+- any other block not located (not seen where the world last knew it, or seen and rejected)
+  fails the node with the reason, as a container does: nothing moves on an untrusted picture.
+
+The object loop observes at the start of every cycle and after every recovery, so each transfer
+starts from a fresh picture.
 """
 
 from __future__ import annotations
@@ -25,6 +38,8 @@ from handloop.executive import geometry as g
 from handloop.executive import causes
 from handloop.executive.context import Context, StepRecord
 from handloop.executive.registry import NodeArgs, NodeModel, Port
+
+STACKED_Z = 0.01  # m: a block this close to one block height above another stands on it
 
 
 class ContainerEstimate(Protocol):
@@ -42,6 +57,8 @@ class ObjectEstimate(Protocol):
     id: str
     status: str  # "located" | "not_seen" | "rejected"
     reason: str
+    container: str | None  # where it was found: a container's id, or "table"
+    level: int  # how many blocks high it stands there (0: on the floor or the table)
 
     @property
     def T_world(self) -> np.ndarray | None: ...
@@ -59,6 +76,7 @@ class Observe(py_trees.behaviour.Behaviour):
         self.ports = args.ports
         self.ctx: Context = args.context
         self.objects_located: int | None = None  # by the last tick, when the run locates objects
+        self.notes: list[str] = []  # by the last tick: objects lost, or hidden under others
 
     def _wanted(self) -> list[str]:
         names: list[Any] = [p.get() for k, p in self.ports.items() if k in ("source", "sink")]
@@ -97,29 +115,63 @@ class Observe(py_trees.behaviour.Behaviour):
         self.feedback_message = "observe: " + ", ".join(
             f"{cid} at ({world.containers[cid].T_world[0, 3]:.3f}, {world.containers[cid].T_world[1, 3]:.3f}, "
             f"{np.degrees(g.planar_of(world.containers[cid].T_world)[2]):.1f} deg)" for cid in self._wanted()) + (
-            f"; {self.objects_located} objects located" if self.objects_located is not None else "")
+            f"; {self.objects_located} objects located" if self.objects_located is not None else "") + (
+            "; " + "; ".join(self.notes) if self.notes else "")
         return Status.SUCCESS
 
     def _objects(self) -> list[str]:
-        """Locate the objects in the located containers and write their poses; why some could not be."""
+        """Locate the objects in the located containers and on the table, write their poses; why some could not be."""
         locator: ObjectLocator | None = self.ctx.services.get("object_perception")
         if locator is None:
             return []
         world = self.ctx.world
         located = {cid: c.T_world for cid, c in world.containers.items() if c.located}
-        problems = []
-        for e in locator.locate(located):
-            if e.id == world.robot.holding or e.id not in world.blocks:
-                continue  # a held object is where the grip is (the fingers hide its marker)
+        # A held object is where the grip is (the fingers hide its marker).
+        estimates = [e for e in locator.locate(located) if e.id in world.blocks and e.id != world.robot.holding]
+        seen: dict[str, np.ndarray] = {}
+        problems, self.notes = [], []
+        for e in estimates:
             T = e.T_world
-            if e.status != "located" or T is None:
-                problems.append(f"{e.id} {e.status.replace('_', ' ')}" + (f" ({e.reason})" if e.reason else ""))
-            elif not np.all(np.isfinite(T)):
+            if e.status == "located" and T is not None and not np.all(np.isfinite(T)):
                 problems.append(f"{e.id} rejected (pose is not finite)")
+            elif e.status == "located" and T is not None:
+                seen[e.id] = T
+        for e in estimates:
+            if e.id in seen and e.level > 0 and _under(world, e.id, seen[e.id], seen, -1) is None:
+                problems.append(f"{e.id} rejected (seen {e.level} block{'s' * (e.level > 1)} high in {e.container}, but no "
+                                "block is known under it: a marker of another size?)")
+                del seen[e.id]
+            elif e.id in seen or e.status == "located":
+                continue
+            elif e.status == "not_seen" and world.blocks[e.id].lost:
+                self.notes.append(f"{e.id} lost (it slipped out of the hand, and {e.reason})")
+            elif e.status == "not_seen" and (above := _under(world, e.id, world.blocks[e.id].T_world, seen, +1)) is not None:
+                self.notes.append(f"{e.id} hidden under {above}")
             else:
-                world.blocks[e.id].T_world = T
-        self.objects_located = None if problems else len(world.blocks) - (world.robot.holding is not None)
+                problems.append(f"{e.id} {e.status.replace('_', ' ')}" + (f" ({e.reason})" if e.reason else ""))
+        for bid, T in seen.items():
+            world.locate_block(bid, T)
+        self.objects_located = None if problems else len(seen)
         return problems
+
+
+def _under(world, bid: str, T: np.ndarray, seen: Mapping[str, np.ndarray], up: int) -> str | None:
+    """The block standing one block height below (``up`` -1) or above (+1) ``bid`` at ``T``, squarely
+    (centres within a quarter of its width): among those seen now (above) or as the world last knew
+    them (below: not held, not lost), or None."""
+    size = world.blocks[bid].size
+    for other, b in world.blocks.items():
+        if other == bid or other == world.robot.holding:
+            continue
+        if up > 0:
+            U = seen.get(other)
+        else:
+            U = seen.get(other, None if b.lost else b.T_world)
+        if U is None:
+            continue
+        if np.hypot(*(U[:2, 3] - T[:2, 3])) < min(size[:2]) / 4 and abs(U[2, 3] - T[2, 3] - up * size[2]) < STACKED_Z:
+            return other
+    return None
 
 
 def observe_models() -> list[NodeModel]:

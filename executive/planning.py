@@ -9,6 +9,8 @@ the parts to :class:`~executive.motion.planner.TrajectoryPlanner` (IK, FCL, ruck
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from handloop.executive import geometry as g
@@ -39,7 +41,11 @@ def planning_scene(world: WorldState) -> PlanningScene:
         held = HeldObject(b.id, tuple(0.5 * s for s in b.size), g.inverse(world.robot.T_world_tcp) @ b.T_world)
     lids = {c.id: c.lid_angle for c in world.containers.values() if c.lid_angle is not None}
     blocks = {b.id: b.T_world for b in world.blocks.values() if b.id != holding}
-    return PlanningScene.from_scene(world.scene, lids, blocks, held, finger_opening=world.robot.gripper_width,
+    scene = world.scene
+    lost = {b.id for b in world.blocks.values() if b.lost}
+    if lost:  # nowhere known (executive.world.BlockState.lost): no obstacle until it is found, not even where it was laid out
+        scene = replace(scene, blocks=[b for b in scene.blocks if b.id not in lost])
+    return PlanningScene.from_scene(scene, lids, blocks, held, finger_opening=world.robot.gripper_width,
                                     container_poses=world.container_poses())
 
 

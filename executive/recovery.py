@@ -20,8 +20,9 @@ out of the hand in transit, an end state that does not hold. The retry's approac
   of the loop starts; ``Observe`` (with the camera: a new picture).
 - ``ObjectGone`` looks where the object lies now. Still in the source: its grasp is chosen again
   for its pose now (it may have moved), and the node FAILS, so ``RetryUntilSuccessful`` runs the
-  transfer again. Fallen into the sink, onto the table, or no longer pickable: its result says
-  so (status ``dropped`` / ``not pickable``, where it lies, the failure), and the node SUCCEEDS:
+  transfer again. Fallen into the sink, onto the table, lost (not found anywhere by the camera),
+  or no longer pickable: its result says so (status ``dropped`` / ``not pickable``, where it
+  lies, the failure), and the node SUCCEEDS:
   there is nothing left to retry. An object the sink now holds counts in its occupancy
   (observed, as every object there).
 
@@ -166,7 +167,8 @@ class ObjectGone(LoopNode):
         T = world.blocks[obj].T_world
         at = f"({T[0, 3]:.3f}, {T[1, 3]:.3f}, {T[2, 3]:.3f}) m"
         fell = (f"it fell into {sink}" if where == sink else f"it fell onto the table, at {at}" if where == "table"
-                else f"it fell out of {source} and {sink}, to {at}")
+                else f"it slipped out of the hand, and the camera does not see it in {source}, {sink} or on the table"
+                if where == "unknown" else f"it fell out of {source} and {sink}, to {at}")
         r.recovery.append(fell)
         return self._settle(loop, r, "dropped", f"{failure}; {fell}", cause)
 

@@ -10,7 +10,10 @@ believes it grasped.
 What is observed (an :class:`Observation`) depends on the robot: the sim gives ground truth for
 everything; a real cell gives joint state, gripper width and camera estimates of the
 containers, and block poses only where something sees them. Facts that cannot be observed fall
-back to the last known value, and the check messages say which facts were used.
+back to the last known value, and the check messages say which facts were used. What the hand
+holds is the robot's own state (gripper width, finger contacts), never a picture's: an unseen
+block that leaves the hand without being let go (it slipped) is *lost*, its pose unknown, until
+an observation finds it again (:attr:`BlockState.lost`).
 """
 
 from __future__ import annotations
@@ -153,12 +156,19 @@ class ContainerState:
 
 @dataclass
 class BlockState:
-    """An object to be handled, as last observed."""
+    """An object to be handled, as last observed.
+
+    ``lost``: it left the hand without being let go (the fingers closed past where it was, not
+    opened: it slipped) while nothing saw it, and no observation has found it since. Its ``T_world`` is then
+    only where the hand last held it: it counts in no container and is no obstacle to plan
+    around, until perception finds it again (:meth:`WorldState.locate_block`).
+    """
 
     id: str
     size: tuple[float, float, float]
     T_world: np.ndarray
     observed: bool = True
+    lost: bool = False
 
 
 @dataclass
@@ -194,6 +204,7 @@ class WorldState:
         q = robot.home.copy() if q0 is None else np.asarray(q0, float)
         self.robot = RobotState(q, robot.max_opening, np.eye(4))
         self._contacts: dict[str, int] | None = None
+        self._leaving: str | None = None  # a block that just left the hand, until the fingers open or close past it
         self.fault: str | None = None  # why the last observation was refused, if it was
         self._derive()
 
@@ -210,6 +221,7 @@ class WorldState:
             return
         self.time = obs.time
         r = self.robot
+        was_holding = r.holding
         r.q, r.gripper_width, r.T_world_tcp = np.asarray(obs.q, float), float(obs.gripper_width), obs.T_world_tcp
         for cid, T in obs.containers.items():
             if cid in self.containers:
@@ -222,12 +234,36 @@ class WorldState:
             T = obs.blocks.get(b.id)
             b.observed = T is not None
             if T is not None:
-                b.T_world = T
+                b.T_world, b.lost = T, False
         self._contacts = obs.finger_contacts
         self._derive(obs.finger_contacts)
         held = self.blocks.get(self.robot.holding or "")
-        if held is not None and not held.observed:
-            held.T_world = self.robot.T_world_tcp.copy()  # an unseen held block is where the grip is
+        if held is not None:
+            held.lost = False
+            if not held.observed:
+                held.T_world = self.robot.T_world_tcp.copy()  # an unseen held block is where the grip is
+        if was_holding is not None and r.holding != was_holding:
+            self._leaving = was_holding
+        self._left_hand()
+
+    def _left_hand(self) -> None:
+        """Settle a block that has just left the hand: let go where the grip was when the fingers
+        open past it; lost when they close past it instead (it slipped out), unless something saw it."""
+        b = self.blocks.get(self._leaving or "")
+        if b is None:
+            return
+        r = self.robot
+        if r.holding == b.id or b.observed or r.gripper_width > max(b.size[:2]) + GRASP_TOLERANCE:
+            self._leaving = None
+        elif r.gripper_width < min(b.size[:2]) - GRASP_TOLERANCE:
+            b.lost, self._leaving = True, None
+            self._derive(self._contacts)
+
+    def locate_block(self, bid: str, T_world: np.ndarray) -> None:
+        """Perception found block ``bid`` at ``T_world`` (no longer lost); contents follow at
+        :meth:`update_derived`."""
+        b = self._block(bid)
+        b.T_world, b.lost = T_world, False
 
     def container_poses(self) -> dict[str, np.ndarray]:
         """Where every container is now (container id -> ``T_world``)."""
@@ -244,16 +280,23 @@ class WorldState:
     def _derive(self, finger_contacts: dict[str, int] | None = None) -> None:
         r = self.robot
         tcp = r.T_world_tcp[:3, 3]
-        r.holding = None
+        was, r.holding = r.holding, None
         for b in self.blocks.values():
-            if self._held(b, finger_contacts):
+            if not self._held(b, finger_contacts):
+                continue
+            # Unseen blocks without contact sensing all fit the width: keep the one held, else the nearest.
+            if r.holding is None or (r.holding != was and (b.id == was or self._nearer(b, self.blocks[r.holding]))):
                 r.holding = b.id
         for c in self.containers.values():
             c.contents = {
                 b.id for b in self.blocks.values()
-                if b.id != r.holding and c.spec.contains_point(c.T_world, b.T_world[:3, 3], INSIDE_MARGIN)
+                if b.id != r.holding and not b.lost and c.spec.contains_point(c.T_world, b.T_world[:3, 3], INSIDE_MARGIN)
             }
         r.inside = next((c.id for c in self.containers.values() if c.holds_tcp(tcp, INSIDE_MARGIN)), None)
+
+    def _nearer(self, a: BlockState, b: BlockState) -> bool:
+        tcp = self.robot.T_world_tcp[:3, 3]
+        return float(np.linalg.norm(a.T_world[:3, 3] - tcp)) < float(np.linalg.norm(b.T_world[:3, 3] - tcp))
 
     def _held(self, b: BlockState, finger_contacts: dict[str, int] | None) -> bool:
         width_ok = min(b.size[:2]) - GRASP_TOLERANCE <= self.robot.gripper_width <= max(b.size[:2]) + GRASP_TOLERANCE
@@ -263,7 +306,8 @@ class WorldState:
             return False
         if b.observed:  # every tick: plain floats
             return math.dist(b.T_world[:3, 3].tolist(), self.robot.T_world_tcp[:3, 3].tolist()) < NEAR_TCP
-        return True
+        # Unseen: the width alone says "holding" only of a block not known to have left the hand.
+        return finger_contacts is not None or not b.lost
 
     # --- the paper's predicates ----------------------------------------------------------
     def container(self, cid: str) -> ContainerState:
@@ -344,6 +388,9 @@ class WorldState:
         w = self.robot.gripper_width
         if self.robot.holding:
             return Check(False, st, f"the gripper holds {self.robot.holding}, not {bid}")
+        if b.lost:
+            return Check(False, st, f"the gripper is empty (width {w * 1000:.1f} mm; {bid} left the hand without being "
+                                    "let go, and where it lies is not known)")
         dist = np.linalg.norm(b.T_world[:3, 3] - self.robot.T_world_tcp[:3, 3])
         return Check(False, st, f"the gripper is empty (width {w * 1000:.1f} mm, {bid} is {dist * 1000:.0f} mm from the TCP)")
 

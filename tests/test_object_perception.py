@@ -1,6 +1,9 @@
 """Blocks located from MuJoCo renders of the markers on their tops: within the error docs/objects.md
-states, over configurations and seeds; a block on another, tipped, fallen out, a marker that
-belongs to no object and a block that moves between frames are refused with their reasons."""
+states, over configurations and seeds; a block on another one block high, a block fallen onto the
+table there; a tipped block, a marker of another size, a stack too high, a marker that belongs
+to no object and a block that moves between frames are refused with their reasons."""
+
+import dataclasses
 
 import mujoco
 import numpy as np
@@ -9,7 +12,7 @@ import pytest
 from handloop.executive import geometry as g
 from handloop.executive.perception.camera import CameraModel
 from handloop.executive.perception.locate import PerceptionSource
-from handloop.executive.perception.objects import (FIRST_OBJECT_MARKER, OBJECT_SCALE, ObjectLocator, ObjectPerceptionError,
+from handloop.executive.perception.objects import (FIRST_OBJECT_MARKER, OBJECT_SCALE, TABLE, ObjectLocator, ObjectPerceptionError,
                                                    not_located_objects, object_camera, object_markers)
 from handloop.sim.configurations import SINK, SOURCE, objects_scene
 from handloop.sim.observe import observe
@@ -77,29 +80,50 @@ def test_a_block_in_the_sink_is_located_there_with_its_full_yaw():
     assert err[0, 0] < MAX_POSITION_MM and err[0, 1] < MAX_YAW_DEG
 
 
-def test_a_block_on_another_block_is_refused_for_its_size():
+def test_a_block_on_another_block_is_located_one_block_high():
     scene = objects_scene(1, 3, 0)
     sim = SimRobot.from_scene(scene, settle=0.0)
     below = observe(sim).blocks["block_1"]
     _set_block(sim, "block_2", below @ g.transform(p=[0.0, 0.0, 0.04]))
     est = {e.id: e for e in _locator(scene, sim).locate(_containers(scene, sim))}
+    # The one below is hidden: whether that is right is the world state's to say (executive.observe).
     assert est["block_1"].status == "not_seen" and "marker 40 is not seen" in est["block_1"].reason
+    assert est["block_2"].located and est["block_2"].level == 1 and est["block_2"].container == SOURCE
+    assert abs(est["block_2"].z - observe(sim).blocks["block_2"][2, 3]) < 1e-3
+    err = _errors([est["block_2"]], sim)
+    assert err[0, 0] < MAX_POSITION_MM and err[0, 1] < MAX_YAW_DEG
+    assert est["block_3"].located and est["block_3"].level == 0
+
+
+def test_a_marker_of_another_size_and_a_stack_too_high_are_refused_for_their_size():
+    scene = objects_scene(1, 4, 0)
+    larger = dataclasses.replace(scene, blocks=[dataclasses.replace(b, size=(0.044, 0.044, 0.044)) if b.id == "block_2" else b
+                                                for b in scene.blocks])
+    sim = SimRobot.from_scene(larger, settle=0.0)  # its marker is printed 10 % larger than perception was told
+    T = observe(sim).blocks["block_1"]
+    _set_block(sim, "block_3", T @ g.transform(p=[0.0, 0.0, 0.04]))
+    _set_block(sim, "block_4", T @ g.transform(p=[0.0, 0.0, 0.08]))  # three high: the loop stacks two at most
+    est = {e.id: e for e in _locator(scene, sim).locate(_containers(scene, sim))}
     assert est["block_2"].status == "rejected"
-    assert "larger than printed" in est["block_2"].reason and "on another block" in est["block_2"].reason
-    assert est["block_3"].located
+    assert "larger than printed at source's floor, " in est["block_2"].reason
+    assert "larger 1 block above it (limit 3 %): no block can stand at its height in source" in est["block_2"].reason
+    assert est["block_4"].status == "rejected" and "higher than 2 blocks" in est["block_4"].reason
 
 
-def test_a_tipped_block_and_a_fallen_block_are_refused():
+def test_a_tipped_block_is_refused_and_a_fallen_one_is_found_on_the_table():
     scene = objects_scene(1, 3, 0)
     sim = SimRobot.from_scene(scene, settle=0.0)
     T = observe(sim).blocks["block_1"]
     # On one edge, turned 40 deg about its x axis.
     c, s = np.cos(np.radians(40)), np.sin(np.radians(40))
     _set_block(sim, "block_1", T @ g.transform(np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])))
-    _set_block(sim, "block_3", g.planar(0.45, 0.0, 0.0, z=0.02))  # on the table between the crates
+    _set_block(sim, "block_3", g.planar(0.45, 0.0, np.radians(20), z=0.02))  # on the table between the crates
     est = {e.id: e for e in _locator(scene, sim).locate(_containers(scene, sim))}
     assert est["block_1"].status == "rejected" and "tilts" in est["block_1"].reason
-    assert est["block_3"].status == "not_seen", est["block_3"].reason  # outside both regions of interest
+    assert est["block_3"].located and est["block_3"].container == TABLE and est["block_3"].level == 0
+    assert abs(est["block_3"].z - 0.02) < 1e-6
+    err = _errors([est["block_3"]], sim)
+    assert err[0, 0] < MAX_POSITION_MM and err[0, 1] < MAX_YAW_DEG
     assert est["block_2"].located
 
 

@@ -99,6 +99,8 @@ class ObjectEstimate:
     status: str
     T_world: np.ndarray | None
     reason: str = ""
+    container: str | None = None
+    level: int = 0
 
 
 class ObjectLocator:

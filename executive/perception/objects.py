@@ -1,33 +1,39 @@
-"""Locating the objects (blocks) in the source and the sink from camera images of the markers on their tops.
+"""Locating the objects (blocks) in the containers and on the table from camera images of the markers on their tops.
 
 Every block carries one ArUco marker printed over its whole top face (:func:`object_markers`:
 the black square three quarters of the top's edge, the rest its white quiet zone), id
-:data:`FIRST_OBJECT_MARKER` + its index in the scene. A block stands on the floor of a container
-that perception has already located, so its top lies at a known height and its pose has three
-unknowns, as a container's: the same planar fit over the marker's four corners
+:data:`FIRST_OBJECT_MARKER` + its index in the scene.
+
+A block stands on a located surface: the floor of a container perception has already located
+(on the floor itself, or stacked a block higher on another), or the table top around the
+containers (fallen out of the hand). Its top therefore lies at one of a few known heights, and
+its pose has three unknowns, as a container's: the same planar fit over the marker's four corners
 (:mod:`executive.perception.estimate`) gives (x, y, yaw), the full yaw (the marker is not
-symmetric) and the block's identity.
+symmetric) and the block's identity. Which of the heights it is at, the marker's apparent size
+tells: seen at the wrong height, a 3 cm marker looks 4.4 % larger or smaller per block height.
 
 A 4 cm top is about 16 px across in the scene camera's 640 x 480 image, too small to decode
 reliably; objects are therefore looked for in a frame of the same camera at a higher resolution
-(:data:`OBJECT_SCALE` times, 1280 x 960), and only inside the regions of interest where the
-located source and sink appear (docs/objects.md, "Blocks from the camera", has the measurements
-behind both choices).
+(:data:`OBJECT_SCALE` times, 1280 x 960), all of it (docs/objects.md, "Blocks from the camera",
+has the measurements behind both choices).
 
 Per frame and object (:func:`judge_objects`) an estimate is rejected, with the reason, when its
 marker is seen twice, lies tilted (the block is not standing on a face), looks larger or smaller
-than printed (it does not stand on the container's floor: on another block, or fallen), the
-corners do not fit the planar model, or the block reaches out of the container's inner floor.
-Over the frames (:func:`executive.perception.trust.fuse`, the containers' fusion) it must be seen
-in most, rejected in few and agree with itself. Over the scene (:class:`ObjectLocator`) every
-object must be found exactly once, no unregistered object marker may be in view, and no two
-located blocks may overlap.
+than printed at every height a block can stand at there (fallen, or a marker of another size),
+the corners do not fit the planar model, or the block reaches out of the container's inner floor
+(on the table: into a container's footprint). Over the frames
+(:func:`executive.perception.trust.fuse`, the containers' fusion) it must be seen in most,
+rejected in few, agree with itself and be seen at one height. Over the scene
+(:class:`ObjectLocator`) every object must be found at most once, no unregistered object marker
+may be in view, and no two located blocks at the same height may overlap. Whether a block that is
+not seen is hidden under another, or gone, is for the world state to say
+(:mod:`executive.observe`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable, Iterable, Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -41,12 +47,14 @@ from handloop.executive.perception.limits import TrustLimits
 from handloop.executive.perception.registry import MarkerEntry
 from handloop.executive.perception.trust import ContainerEstimate, fuse
 from handloop.executive.scene import BlockSpec, ContainerSpec, MarkerSpec, Scene
+from handloop.executive.sink_places import STACK_LEVELS
 
 FIRST_OBJECT_MARKER = 40  # block k of a scene (0-based) carries marker 40 + k; containers use 0-3
 MAX_OBJECT_MARKERS = 10  # DICT_4X4_50 has ids up to 49
 OBJECT_SCALE = 2  # objects are located in a frame rendered at this multiple of the scene camera's resolution
-ROI_MARGIN_PX = 12  # around the container's projected outline, in the object frame's pixels
 OVERLAP_M = 0.002  # two located blocks overlapping by more than this cannot both be right
+ON_WALL_M = 0.01  # a marker seen this close outside a container's outer footprint is not on the table
+TABLE = "table"  # an estimate's ``container`` when the block lies on the table, outside every container
 
 Grab = Callable[[], np.ndarray]
 
@@ -59,8 +67,8 @@ class ObjectPerceptionError(RuntimeError):
 class ObjectLimits:
     """When one frame's estimate of an object is rejected (over frames: :class:`TrustLimits`)."""
 
-    # The marker's edge at the floor's height, relative to its print: a block 4 cm higher (on another)
-    # looks 4.4 % larger; overexposure shrinks the black square by up to 2.1 % (docs/objects.md).
+    # The marker's edge at the height a block can stand at, relative to its print: a block 4 cm higher
+    # than assumed looks 4.4 % larger; overexposure shrinks the black square by up to 2.1 % (docs/objects.md).
     max_size_error: float = 0.03
     max_tilt_deg: float = 15.0  # IPPE's branch nearest the floor's normal (a block on its edge tilts 45 deg)
     max_rms_px: float = 0.35  # planar fit over the four corners
@@ -73,7 +81,8 @@ class ObjectEstimate:
 
     ``status``, ``pose`` (x, y, yaw of its centre; m, rad), ``sigma`` and ``reason`` are as for a
     container (:class:`~executive.perception.trust.ContainerEstimate`); ``container`` is where it
-    was found and ``z`` its centre's height (the container's floor plus half the block).
+    was found (a container's id, or :data:`TABLE`), ``level`` how many blocks high it stands there
+    (0: on the floor or the table, 1: on another block) and ``z`` its centre's height.
     """
 
     id: str
@@ -84,6 +93,7 @@ class ObjectEstimate:
     container: str | None = None
     z: float = 0.0
     frames: int = 0
+    level: int = 0
 
     @property
     def located(self) -> bool:
@@ -121,108 +131,147 @@ def object_camera(camera: CameraModel, scale: int = OBJECT_SCALE) -> CameraModel
     return CameraModel(K=K, width=camera.width * scale, height=camera.height * scale, T_world=camera.T_world, dist=camera.dist)
 
 
-def _top_height(container: ContainerSpec, T_world: np.ndarray, block: BlockSpec) -> float:
-    """World height of a block's centre standing on the container's floor."""
-    return float((T_world @ np.array([0.0, 0.0, container.floor_z + block.size[2] / 2, 1.0]))[2])
-
-
-def region_of_interest(camera: CameraModel, container: ContainerSpec, T_world: np.ndarray, margin_px: int = ROI_MARGIN_PX) -> tuple[int, int, int, int]:
-    """(x0, y0, x1, y1): the pixels where the container's inner space (floor to rim) is seen, plus a margin."""
-    lo, hi = container.inner_volume()
-    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    px = camera.project(np.ascontiguousarray((corners @ T_world.T)[:, :3]))
-    x0, y0 = np.floor(px.min(axis=0)).astype(int) - margin_px
-    x1, y1 = np.ceil(px.max(axis=0)).astype(int) + margin_px + 1
-    return max(0, int(x0)), max(0, int(y0)), min(camera.width, int(x1)), min(camera.height, int(y1))
-
-
-def detect_in(image: np.ndarray, rois: Iterable[tuple[int, int, int, int]], detector: MarkerDetector) -> list[Detection]:
-    """Markers found inside the regions of interest, corners in the whole image's pixels (each marker once)."""
-    found: dict[tuple[int, tuple[int, int]], Detection] = {}
-    for x0, y0, x1, y1 in rois:
-        if x1 <= x0 or y1 <= y0:
-            continue
-        for d in detector.detect(image[y0:y1, x0:x1]):
-            corners = d.corners + [x0, y0]
-            # Overlapping regions see a marker twice at the same place: keep one.
-            key = (d.id, tuple(np.round(corners.mean(axis=0)).astype(int)))
-            found.setdefault(key, Detection(d.id, corners, d.edge_refined))
-    return list(found.values())
-
-
 @dataclass(frozen=True)
-class _Place:
-    """A located container objects may stand in: its geometry and where it is."""
+class Surface:
+    """Where a block may stand, as located: a container's inner floor, or the table top around the containers.
 
-    spec: ContainerSpec
-    T_world: np.ndarray
+    ``floor`` is the surface's world height; blocks stand on it up to ``levels`` high (on a
+    container's floor as high as the loop stacks them, :data:`~executive.sink_places.STACK_LEVELS`;
+    on the table one high).
+    """
+
+    id: str
+    floor: float
+    levels: int
+    spec: ContainerSpec | None = None  # None: the table
+    T_world: np.ndarray | None = None
+
+    def centre_height(self, block: BlockSpec, level: int) -> float:
+        """World height of a block's centre standing ``level`` blocks high (0: on the surface itself)."""
+        return self.floor + block.size[2] * (0.5 + level)
+
+    def where(self, level: int = 0) -> str:
+        name = "the table" if self.spec is None else f"{self.id}'s floor"
+        return name if level == 0 else f"{level} block{'s' * (level > 1)} above {name}"
+
+
+def surfaces(scene: Scene, containers: Mapping[str, np.ndarray]) -> list[Surface]:
+    """The located containers' floors (scene order of ``containers``), then the table top."""
+    out = []
+    for cid, T in containers.items():
+        spec = scene.container(cid)
+        out.append(Surface(cid, float((T @ np.array([0.0, 0.0, spec.floor_z, 1.0]))[2]), STACK_LEVELS, spec, T))
+    return out + [Surface(TABLE, 0.0, 1)]
+
+
+def _over_table(scene: Scene, places: list[Surface], p: np.ndarray) -> bool:
+    """Whether a world point lies over the table top and over no located container's footprint."""
+    t = scene.table
+    if not (t.x[0] <= p[0] <= t.x[1] and t.y[0] <= p[1] <= t.y[1]):
+        return False
+    for s in places:
+        if s.spec is not None:
+            ox, oy, _ = s.spec.outer
+            local = g.inverse(s.T_world) @ np.array([p[0], p[1], 0.0, 1.0])
+            if abs(local[0]) <= ox + ON_WALL_M and abs(local[1]) <= oy + ON_WALL_M:
+                return False
+    return True
 
 
 def judge_objects(detections: list[Detection], camera: CameraModel, scene: Scene, places: Mapping[str, np.ndarray],
                   limits: ObjectLimits = ObjectLimits(), sigma_floor_px: float = 0.1) -> list[FrameVerdict]:
-    """One frame's verdict on every block of ``scene`` (``places``: located container id -> ``T_world``)."""
+    """One frame's verdict on every block of ``scene`` (``places``: located container id -> ``T_world``).
+
+    A verdict's ``measures["level"]`` is how many blocks high it stands (0: on a floor or the table).
+    """
     markers = object_markers(scene)
     by_id: dict[int, list[Detection]] = {}
     for d in detections:
         by_id.setdefault(d.id, []).append(d)
-    located = [_Place(scene.container(cid), T) for cid, T in places.items()]
-    verdicts = [_judge_object(b, markers[b.id], by_id.get(markers[b.id].id, []), camera, located, limits, sigma_floor_px)
+    located = surfaces(scene, places)
+    verdicts = [_judge_object(b, markers[b.id], by_id.get(markers[b.id].id, []), camera, scene, located, limits, sigma_floor_px)
                 for b in scene.blocks]
     return _overlaps(verdicts, scene)
 
 
-def _judge_object(block: BlockSpec, marker: MarkerSpec, seen: list[Detection], camera: CameraModel, places: list[_Place],
-                  limits: ObjectLimits, sigma_floor_px: float) -> FrameVerdict:
+def _judge_object(block: BlockSpec, marker: MarkerSpec, seen: list[Detection], camera: CameraModel, scene: Scene,
+                  places: list[Surface], limits: ObjectLimits, sigma_floor_px: float) -> FrameVerdict:
     def verdict(status, reason: str = "", **kw) -> FrameVerdict:
         return FrameVerdict(block.id, "object", status, reason, **kw)
 
     if not seen:
-        return verdict("not_seen", f"its marker {marker.id} is not seen in {' or '.join(p.spec.id for p in places)}")
+        return verdict("not_seen", f"its marker {marker.id} is not seen in {', '.join(p.id for p in places if p.spec)} or on the table")
     if len(seen) > 1:
         return verdict("rejected", f"its marker {marker.id} is seen {len(seen)} times in one image (a second print of it in view?)")
     pixels = seen[0].corners
-    place, z = _place_of(block, marker, pixels, camera, places)
+    place = _place_of(block, marker, pixels, camera, scene, places)
     if place is None:
-        return verdict("rejected", f"its marker {marker.id} is seen where no located container's floor is (fallen out?)")
-    entry = MarkerEntry(marker.id, block.id, "object", marker.size, g.transform(p=[0.0, 0.0, z]) @ marker.T)
-    view = MarkerView(entry, pixels)
+        return verdict("rejected", f"its marker {marker.id} is seen where no located container's floor and no free table is "
+                                   "(on a wall or a marker tab?)")
+    # The marker's apparent size tells the height it is at: on the floor, or a block higher on another.
+    views = [_view(block, marker, pixels, place.centre_height(block, k)) for k in range(place.levels)]
+    ratios = [_size_ratio(v, camera) for v in views]
+    level = int(np.argmin([abs(r - 1.0) for r in ratios]))
+    view, ratio = views[level], ratios[level]
     start = planar_guess([view], camera)
     if start is None:
-        return verdict("rejected", f"its marker {marker.id} is seen where no ray from the camera meets {place.spec.id}'s floor")
+        return verdict("rejected", f"its marker {marker.id} is seen where no ray from the camera meets {place.where()}")
     fit = planar_fit([view], camera, start, sigma_floor_px)
-    measures = {"rms_px": fit.rms_px}
+    measures = {"rms_px": fit.rms_px, "level": float(level)}
     problems = []
     tilt = min((b.tilt_deg for b in ippe_branches(view, camera, fit.pose)), default=float("nan"))
     measures["tilt_deg"] = tilt
     if not tilt <= limits.max_tilt_deg:
         problems.append(f"its top tilts {tilt:.0f} deg (the block is not standing on a face)")
-    ratio = _size_ratio(view, camera)
     measures["size_ratio"] = ratio
     if not abs(ratio - 1.0) <= limits.max_size_error:
-        problems.append(f"its marker looks {abs(ratio - 1.0) * 100:.1f} % {'larger' if ratio > 1 else 'smaller'} than printed "
-                        f"at {place.spec.id}'s floor (limit {limits.max_size_error * 100:.0f} %): it does not stand on that floor "
-                        f"({'on another block' if ratio > 1 else 'below it'}?)")
+        problems.append(_size_problem(ratios, place, limits))
     if fit.rms_px > limits.max_rms_px:
         problems.append(f"its corners miss the planar pose by {fit.rms_px:.2f} px RMS (limit {limits.max_rms_px} px)")
-    out = _reach_out(block, fit.pose, place)
+    out = _reach_out(block, fit.pose, place) if place.spec is not None else _reach_in(block, fit.pose, places)
     measures["outside_m"] = out
     if out > limits.outside_m:
-        problems.append(f"it reaches {out * 1000:.0f} mm out of {place.spec.id}'s inner floor")
+        problems.append(f"it reaches {out * 1000:.0f} mm out of {place.id}'s inner floor" if place.spec is not None
+                        else f"it reaches {out * 1000:.0f} mm into a container's footprint from the table")
     if problems:
         return verdict("rejected", "; ".join(problems), measures=measures)
     return verdict("ok", "", pose=fit.pose, cov=fit.cov, used=(marker.id,), measures=measures)
 
 
-def _place_of(block: BlockSpec, marker: MarkerSpec, pixels: np.ndarray, camera: CameraModel,
-              places: list[_Place]) -> tuple[_Place | None, float]:
-    """The located container whose floor the marker's centre is seen over, and the block centre's height there."""
+def _size_problem(ratios: list[float], place: Surface, limits: ObjectLimits) -> str:
+    """Why a marker's size fits no height a block can stand at on ``place``: how far off it looks at each."""
+    def off(r: float) -> str:
+        return f"{abs(r - 1.0) * 100:.1f} % {'larger' if r > 1 else 'smaller'}"
+
+    limit = f"(limit {limits.max_size_error * 100:.0f} %)"
+    if len(ratios) == 1:
+        return (f"its marker looks {off(ratios[0])} than printed at {place.where()} {limit}: it does not stand on "
+                f"{place.where()} ({'on another block' if ratios[0] > 1 else 'below it'}?)")
+    higher = ", ".join(f"{off(r)} {k} block{'s' * (k > 1)} above it" for k, r in enumerate(ratios) if k)
+    why = f"higher than {len(ratios)} blocks" if ratios[-1] > 1 else "below the floor" if ratios[0] < 1 else "between two heights"
+    return (f"its marker looks {off(ratios[0])} than printed at {place.where()}, {higher} {limit}: no block can stand at "
+            f"its height in {place.id} ({why}, or a marker of another size?)")
+
+
+def _view(block: BlockSpec, marker: MarkerSpec, pixels: np.ndarray, z: float) -> MarkerView:
+    """The marker's corners as seen, registered on a block whose centre is at height ``z``."""
+    return MarkerView(MarkerEntry(marker.id, block.id, "object", marker.size, g.transform(p=[0.0, 0.0, z]) @ marker.T), pixels)
+
+
+def _place_of(block: BlockSpec, marker: MarkerSpec, pixels: np.ndarray, camera: CameraModel, scene: Scene,
+              places: list[Surface]) -> Surface | None:
+    """The surface the marker's centre is seen over: a located container's floor, else the table around them."""
+    centre = pixels.mean(axis=0)[None]
     for place in places:
-        z = _top_height(place.spec, place.T_world, block)
-        top = z + float(marker.T[2, 3])
-        p = camera.intersect_heights(pixels.mean(axis=0)[None], np.array([top]))[0]
-        if np.all(np.isfinite(p)) and place.spec.contains_point(place.T_world, [p[0], p[1], z], margin=0.01):
-            return place, z
-    return None, 0.0
+        z = place.centre_height(block, 0)
+        p = camera.intersect_heights(centre, np.array([z + float(marker.T[2, 3])]))[0]
+        if not np.all(np.isfinite(p)):
+            continue
+        if place.spec is not None and place.spec.contains_point(place.T_world, [p[0], p[1], z], margin=0.01):
+            return place
+        if place.spec is None and _over_table(scene, places, p):
+            return place
+    return None
 
 
 def _size_ratio(view: MarkerView, camera: CameraModel) -> float:
@@ -239,13 +288,27 @@ def _outline(block: BlockSpec, pose: tuple[float, float, float]) -> np.ndarray:
     return np.array([[sx * hx, sy * hy] for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]) @ R.T + pose[:2]
 
 
-def _reach_out(block: BlockSpec, pose: tuple[float, float, float], place: _Place) -> float:
+def _local(pts: np.ndarray, T_world: np.ndarray) -> np.ndarray:
+    T = g.inverse(T_world)
+    return pts @ T[:2, :2].T + T[:2, 3]
+
+
+def _reach_out(block: BlockSpec, pose: tuple[float, float, float], place: Surface) -> float:
     """How far (m) the block's outline reaches beyond the container's inner floor (0 when inside)."""
-    pts = _outline(block, pose)
-    T = g.inverse(place.T_world)
-    local = pts @ T[:2, :2].T + T[:2, 3]
     half = np.array(place.spec.inner[:2]) / 2
-    return float(max(0.0, np.max(np.abs(local) - half)))
+    return float(max(0.0, np.max(np.abs(_local(_outline(block, pose), place.T_world)) - half)))
+
+
+def _reach_in(block: BlockSpec, pose: tuple[float, float, float], places: list[Surface]) -> float:
+    """How far (m) a block on the table reaches into a located container's outer footprint (0 when clear of all)."""
+    deepest = 0.0
+    for place in places:
+        if place.spec is not None:
+            ox, oy, _ = place.spec.outer
+            local = _local(_outline(block, pose), place.T_world)
+            inside = np.minimum(ox - np.abs(local[:, 0]), oy - np.abs(local[:, 1]))
+            deepest = max(deepest, float(inside.max()))
+    return deepest
 
 
 def _overlaps(verdicts: list[FrameVerdict], scene: Scene) -> list[FrameVerdict]:
@@ -254,7 +317,8 @@ def _overlaps(verdicts: list[FrameVerdict], scene: Scene) -> list[FrameVerdict]:
     clash: dict[str, str] = {}
     for i, a in enumerate(ok):
         for b in ok[i + 1:]:
-            if not g.convex_apart(_outline(scene.block(a.container), a.pose), _outline(scene.block(b.container), b.pose), -OVERLAP_M):
+            # A block stacked on another covers it; only blocks at the same height cannot overlap.
+            if a.measures["level"] == b.measures["level"] and not g.convex_apart(_outline(scene.block(a.container), a.pose), _outline(scene.block(b.container), b.pose), -OVERLAP_M):
                 clash.setdefault(a.container, b.container)
                 clash.setdefault(b.container, a.container)
     return [replace(v, status="rejected", pose=None, cov=None, reason=f"it overlaps {clash[v.container]} (a marker not on its block?)")
@@ -289,20 +353,20 @@ class ObjectLocator:
         self.last: list[ObjectEstimate] = []
 
     def locate(self, containers: Mapping[str, np.ndarray]) -> list[ObjectEstimate]:
-        """Every block's estimate (scene order) from ``n_frames`` frames, looking in the located ``containers``."""
+        """Every block's estimate (scene order) from ``n_frames`` frames: in the located ``containers``,
+        or on the table around them."""
         if not containers:
             raise ObjectPerceptionError("no located container to look for objects in")
         if self.n_frames < 1:
             raise ObjectPerceptionError(f"n_frames must be at least 1, got {self.n_frames}")
-        rois = [region_of_interest(self.camera, self.scene.container(cid), T) for cid, T in containers.items()]
         frames: list[list[FrameVerdict]] = []
         unknown: set[int] = set()
         for i in range(self.n_frames):
-            image = self._grab(i)
-            detections = detect_in(image, rois, self.detector)
+            # The whole frame: a block may lie anywhere on the table (fallen out of the hand).
+            detections = self.detector.detect(self._grab(i))
             unknown.update(unknown_object_markers(detections, self.scene))
             frames.append(judge_objects(detections, self.camera, self.scene, containers, self.limits, self.trust.sigma_floor_px))
-        estimates = [self._estimate(fuse([f[k] for f in frames], self.trust), containers)
+        estimates = [self._estimate(fuse([f[k] for f in frames], self.trust), [f[k] for f in frames], containers)
                      for k in range(len(self.scene.blocks))]
         if unknown:
             # More object markers than objects: the count does not add up, so none of the picture is trusted.
@@ -321,15 +385,20 @@ class ObjectLocator:
             raise ObjectPerceptionError(f"the object frame is {w}x{h} pixels but its camera model is {self.camera.width}x{self.camera.height}")
         return image
 
-    def _estimate(self, fused: ContainerEstimate, containers: Mapping[str, np.ndarray]) -> ObjectEstimate:
-        """The fused estimate with the container it stands in and its centre's height there."""
+    def _estimate(self, fused: ContainerEstimate, verdicts: list[FrameVerdict], containers: Mapping[str, np.ndarray]) -> ObjectEstimate:
+        """The fused estimate with the surface it stands on, how many blocks high, and its centre's height there."""
         block = self.scene.block(fused.id)
-        place = None if fused.pose is None else next(
-            (cid for cid, T in containers.items()
-             if self.scene.container(cid).contains_point(T, [fused.pose[0], fused.pose[1], _top_height(self.scene.container(cid), T, block)])),
-            None)
-        z = _top_height(self.scene.container(place), containers[place], block) if place else 0.0
-        return ObjectEstimate(fused.id, fused.status, fused.pose, fused.sigma, fused.reason, place, z, fused.frames)
+        if fused.pose is None:
+            return ObjectEstimate(fused.id, fused.status, None, fused.sigma, fused.reason, None, 0.0, fused.frames)
+        levels = sorted({int(v.measures["level"]) for v in verdicts if v.status == "ok"})
+        if len(levels) > 1:
+            return ObjectEstimate(fused.id, "rejected", None, None, f"it is seen at different heights in different frames "
+                                  f"({' and '.join(f'{k} blocks high' for k in levels)})", None, 0.0, fused.frames)
+        level = levels[0] if levels else 0
+        place = next((s for s in surfaces(self.scene, containers) if s.spec is None or s.spec.contains_point(
+            s.T_world, [fused.pose[0], fused.pose[1], s.centre_height(block, 0)], margin=0.01)))
+        return ObjectEstimate(fused.id, fused.status, fused.pose, fused.sigma, fused.reason, place.id,
+                              place.centre_height(block, level), fused.frames, level)
 
 
 def not_located_objects(estimates: list[ObjectEstimate]) -> list[str]:
