@@ -23,7 +23,9 @@ from handloop.executive import geometry as g
 
 FINGER_WIDTH = 0.022  # m: across the closing axis
 FINGER_OUT = 0.026  # m: from a finger's inner face to its outermost collision box
-MARGIN = 0.006  # m: planner clearance (3 mm) plus what a block may shift while it settles
+CLEARANCE = 0.003  # m: the planner's clearance
+SETTLE = 0.003  # m: what a block may shift while it settles after it is let go
+MARGIN = CLEARANCE + SETTLE  # m: kept around a block where one is still to be set down or grasped
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handloop.executive import geometry as g
-from handloop.executive.grasp_footprint import MARGIN, GraspFootprint, grasp_blocked
+from handloop.executive.grasp_footprint import MARGIN, SETTLE, GraspFootprint, grasp_blocked
 
 
 FIT_TOLERANCE = 0.0005  # m: of the margins, this much may go to fitting one more row
@@ -136,15 +136,21 @@ def outline_in(T_frame_world: np.ndarray, T_world_object: np.ndarray, fp: GraspF
 def place_taken(place: Place, fp: GraspFootprint, lying: dict[str, np.ndarray], margin: float = MARGIN) -> str | None:
     """Which object lying in the sink (id -> outline in the sink frame) takes ``place``, or None.
 
-    The grid spaces neighbours exactly ``margin`` apart: a neighbour set down at its place leaves
-    this one free however the sums round (:data:`ROUNDING`).
+    The grid spaces neighbours exactly ``margin`` apart, and ``margin`` holds :data:`SETTLE` for
+    the block that is still to settle. What lies there has settled already (it is observed where
+    it came to rest), so only the block set down at ``place`` may still shift towards it: the
+    block keeps the whole margin from what lies there, the fingers, which do not settle, keep it
+    less :data:`SETTLE`. So a neighbour that came to rest up to :data:`SETTLE` off its place, as
+    a block let go in physics does, leaves this place free (with the margin exact, a tenth of a
+    millimetre towards it took a place from the fingers and ended the loop with the sink half
+    full); the place check still plans the fingers there with the planner's clearance.
     """
     margin -= ROUNDING
     block = fp.block(place.x, place.y, place.yaw)
     for oid, outline in lying.items():
         if not g.convex_apart(block, outline, margin):
             return oid
-    hit = grasp_blocked(fp, (place.x, place.y, place.grasp_yaw), (np.inf, np.inf), lying, margin)
+    hit = grasp_blocked(fp, (place.x, place.y, place.grasp_yaw), (np.inf, np.inf), lying, margin - SETTLE)
     return hit.removeprefix("a finger would touch ") if hit else None
 
 
