@@ -25,15 +25,14 @@ import numpy as np
 
 from handloop import trees
 from handloop.executive import geometry as g
-from handloop.executive.object_frames import OBJECTS, TaughtObject
-from handloop.executive.object_loop import ObjectLoop, LoopSegments
+from handloop.executive.loop_run import LoopRun
+from handloop.executive.object_frames import TaughtObject
 from handloop.executive.planning import WorldStepPlanner
 from handloop.executive.robot import Robot
 from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.task import RATE_HZ, TaskReport, run_task
-from handloop.sim.configurations import SINK, SOURCE
-from handloop.sim.configurations import LOOP_TASKS
+from handloop.sim.configurations import BLOCK, LOOP_TASKS, SINK, SOURCE, scene_for
 from handloop.sim.judge import BLOCK_REST_ROLES, REST_SPEED, REST_SPIN, VOLUME_MARGIN, Collision, collisions, judge
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimClock, SimRobot
@@ -163,6 +162,28 @@ def judge_stacked(sim, scene: Scene, block: str, base: str) -> list[str]:
     return reasons
 
 
+def taught_block(transfer: str) -> tuple[str, np.ndarray, tuple[float, float, float]]:
+    """The object the scripted teacher demonstrates ``transfer`` with: its id, where it stands in
+    the source frame (the same in every configuration) and its size, what a loop needs of the
+    taught object besides the skill (:func:`handloop.skills.taught_object.taught_object`)."""
+    scene = scene_for(transfer, 1)
+    block = scene.block(BLOCK)
+    return BLOCK, block.T_container(scene.container(SOURCE)), block.size
+
+
+def judge_blocks(sim, scene: Scene, task: str, intervals: list, on: dict[str, str] | None = None,
+                 moved: frozenset[str] = frozenset()) -> tuple[dict[str, list[str]], list[Collision]]:
+    """The judge of a loop task ``task`` after its run: per block why it is not properly placed
+    in the sink (empty: it is), and the contacts of the run no step allows. ``on``: the block the
+    loop set each block on (stacking; none without), judged standing on it if it was ``moved``."""
+    on = on or {}
+    stacked = frozenset(frozenset((b, base)) for b, base in on.items())
+    found = [c for c in collisions(sim.contact_log.events, scene, intervals, SOURCE, SINK) if not resting(c, scene, stacked)]
+    judged = {b.id: judge_stacked(sim, scene, b.id, on[b.id]) if b.id in on and b.id in moved
+              else judge_block(sim, scene, b.id, intervals, LOOP_TASKS[task]) for b in scene.blocks}
+    return judged, found
+
+
 def empty_source(
     scene: Scene,
     segments: SegmentProvider,
@@ -191,9 +212,10 @@ def empty_source(
     wall0 = time.perf_counter()
     sim = SimRobot.from_scene(scene)
     clock = SimClock(sim)
-    loop = ObjectLoop(taught)
+    run = LoopRun.of(taught, segments)
+    loop = run.loop
     use_truth = perception == "truth"
-    services: dict = {OBJECTS: loop}
+    services: dict = run.services
     errors = None
     if not use_truth:
         cameras, errors = camera_services(scene, sim, seed=config or 0)
@@ -205,19 +227,17 @@ def empty_source(
             obs.containers, obs.blocks = {}, {}  # poses come only from the Observe node's camera estimates
         return obs
 
-    inputs = {"source": SOURCE, "sink": SINK, "skill": skill, **({"stack": stack} if stack != "never" else {})}
-    ran = run_task(trees.path(task), robot(sim) if robot else sim, clock, sensors, LoopSegments(segments, loop),
-                   planner or WorldStepPlanner(), scene=scene, inputs=inputs,
+    ran = run_task(trees.path(task), robot(sim) if robot else sim, clock, sensors, run.segments,
+                   planner or WorldStepPlanner(), scene=scene, inputs=LoopRun.inputs(SOURCE, SINK, skill, stack),
                    services=services, containers_known=use_truth, rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path)
     clock.sleep_until(clock.now() + SETTLE_S)
     intervals = [(r.t_start, r.t_end, r.name) for r in ran.records]
-    stacked = frozenset(frozenset((r.object, r.on)) for r in loop.results.values() if r.on)
-    found = [c for c in collisions(sim.contact_log.events, scene, intervals, SOURCE, SINK) if not resting(c, scene, stacked)]
+    judged, found = judge_blocks(sim, scene, task, intervals, {r.object: r.on for r in loop.results.values() if r.on},
+                                 frozenset(r.object for r in loop.results.values() if r.status == "moved"))
     objects, moved = [], 0
     for b in scene.blocks:
         result = loop.result(b.id).as_dict()
-        on = result["on"] if result["status"] == "moved" else None
-        why = judge_stacked(sim, scene, b.id, on) if on else judge_block(sim, scene, b.id, intervals, LOOP_TASKS[task])
+        on, why = result["on"] if result["status"] == "moved" else None, judged[b.id]
         result["judged"] = ("on " + on if on else "in sink") if not why else "; ".join(why)
         result["placed"] = not why
         moved += not why
