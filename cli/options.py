@@ -75,3 +75,17 @@ def speed(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=value, default=1.0, metavar="FACTOR|max",
                         help="pace of the reproduction: 1 as taught (default), 2 twice as fast, 'max' as fast as the "
                              "robot's limits allow, slower near contacts and container walls (docs/speed.md)")
+
+
+def loop_scene(parser: argparse.ArgumentParser) -> None:
+    """``--objects`` and ``--layout-seed``: the blocks of a loop task's scene. The sim serving it
+    and the executive driving it must agree (``sim serve`` and ``serve`` take the same)."""
+    parser.add_argument("--objects", type=int, metavar="N", help="loop tasks (empty_crate, ...): blocks in the source (1-9, default 3)")
+    parser.add_argument("--layout-seed", type=int, default=0, metavar="S", help="loop tasks: the seed of the blocks' poses (default 0)")
+
+
+def loop_scene_of(task: str, config: int | None, args: argparse.Namespace):
+    """The scene of loop task ``task`` in ``config`` with ``--objects`` blocks laid out by ``--layout-seed``."""
+    from handloop.sim.configurations import objects_scene
+
+    return objects_scene(config, 3 if args.objects is None else args.objects, args.layout_seed, task)

@@ -31,8 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.library(parser)
     parser.add_argument("--scene", default="crate_to_crate", metavar="FILE|TASK",
                         help="the cell: a scene file (handloop.scene JSON), or a task kind whose sim scene the robot serves"
-                             " (default crate_to_crate); where things stand comes from perception")
+                             " (default crate_to_crate; a loop task, e.g. empty_crate, with --objects); where things stand comes from perception")
     parser.add_argument("--config", type=int, metavar="N", help="with a task kind as --scene: its configuration (layout only)")
+    options.loop_scene(parser)
     parser.add_argument("--perception", choices=("truth", "camera"), default="truth",
                         help="where source and sink poses come from: the sim's ground truth, or the robot's camera")
     parser.add_argument("--trees", action="append", default=[], metavar="DIR",
@@ -57,16 +58,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="serve the skill library read-only on handloop/NAME/library/... (others use it with --library zenoh:NAME)")
 
 
-def scene_of(spec: str, config: int | None):
-    """The cell's scene: a scene file, or the sim's scene of a task kind."""
+def scene_of(args: argparse.Namespace):
+    """The cell's scene (``--scene``): a scene file, or the sim's scene of a task kind in ``--config``
+    (of a loop task: with ``--objects`` blocks laid out by ``--layout-seed``, as ``sim serve`` has them)."""
     from handloop.executive.scene import Scene
-    from handloop.sim.configurations import TASKS, scene_for
+    from handloop.sim.configurations import LOOP_TASKS, TASKS, scene_for
 
+    spec, config = args.scene, args.config
+    if spec in LOOP_TASKS:
+        return options.loop_scene_of(spec, config, args)
+    if args.objects is not None:
+        raise UsageError(f"--objects goes with a loop task as --scene ({', '.join(LOOP_TASKS)}), not {spec}")
     if spec in TASKS:
         return scene_for(spec, config)
     if config is not None:
         raise UsageError("--config goes with a task kind as --scene, not a scene file")
     return Scene.load(spec)
+
+
+def loop_kinds() -> dict:
+    """The loop tasks this executive runs (empty_crate, empty_box, empty_shelf), each with the
+    transfer it repeats and that transfer's taught object, as the scripted teacher teaches it."""
+    from handloop.service.admission import LoopKind
+    from handloop.sim.configurations import LOOP_TASKS
+    from handloop.sim.object_session import taught_block
+
+    return {name: LoopKind(transfer, *taught_block(transfer)) for name, transfer in LOOP_TASKS.items()}
 
 
 def library_opener(spec: str | None, session=None):
@@ -118,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--task-timeout must be positive, got {args.task_timeout:g}")
     if args.log_dir and not Path(args.log_dir).is_dir():
         raise UsageError(f"--log-dir {args.log_dir}: not a folder")
-    scene = scene_of(args.scene, args.config)
+    scene = scene_of(args)
     catalog = TreeCatalog([Path(d) for d in args.trees])
     if args.share_library and remote_name(args.library) is not None:
         raise UsageError("--share-library serves a library file, not another executive's (--library zenoh:...)")
@@ -147,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
                                                                       stale_after=args.stale_after, speed=args.speed, plan=args.plan),
                               library, log, server, catalog=catalog, queue_size=args.queue_size,
                               task_timeout=args.task_timeout, log_dir=Path(args.log_dir) if args.log_dir else None,
-                              teach_in=teach_in)
+                              teach_in=teach_in, loops=loop_kinds() if args.perception == "truth" else None)
         server.serve(service)
         service.start()
         print(f"handloop serve: executive {service.executive_id} for robot {args.robot!r}, task log {log.path};"

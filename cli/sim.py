@@ -11,8 +11,9 @@ import signal
 import sys
 import threading
 
+from handloop.cli import options
 from handloop.cli.errors import UsageError
-from handloop.sim.configurations import CONFIGURATIONS, TASKS
+from handloop.sim.configurations import CONFIGURATIONS, LOOP_TASKS, TASKS
 
 NAME = "sim"
 HELP = "serve the sim as a robot over zenoh (sim serve)"
@@ -23,10 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = which.add_parser("serve", help="serve one scene of the sim as robot NAME, in real time",
                          description="The sim of a task's scene as a robot over zenoh (docs/protocol.md), paced by the wall clock.")
     p.add_argument("--robot", required=True, metavar="NAME", help="the robot's name: its keys are handloop/NAME/...")
-    p.add_argument("--task", required=True, choices=TASKS)
+    p.add_argument("--task", required=True, choices=TASKS + tuple(LOOP_TASKS),
+                   help="the task whose scene to serve; a loop task (empty_crate, ...) has several blocks in its source")
     p.add_argument("--config", type=int, choices=sorted(CONFIGURATIONS), help="one of the paper's configurations (default 1)")
     p.add_argument("--source-pose", metavar="X,Y,YAW_DEG", help="place the source here instead (metres, degrees, world frame)")
     p.add_argument("--sink-pose", metavar="X,Y,YAW_DEG", help="place the sink here instead")
+    options.loop_scene(p)
     zenoh_options(p, listen=True)
     p.add_argument("--state-rate", type=float, default=500.0, metavar="HZ", help="state messages per second (default 500, at least 250)")
     p.add_argument("--camera-rate", type=float, default=10.0, metavar="HZ", help="camera frames per second while subscribed (default 10, 0: none)")
@@ -62,7 +65,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--robot: {e}") from None
     src = parse_pose(args.source_pose, "--source-pose") if args.source_pose is not None else None
     snk = parse_pose(args.sink_pose, "--sink-pose") if args.sink_pose is not None else None
-    scene = scene_for(args.task, args.config, src, snk)
+    if args.task in LOOP_TASKS:
+        if src is not None or snk is not None:
+            raise UsageError(f"{args.task}: its containers stand in one of the configurations (--config), not at --source-pose/--sink-pose")
+        scene = options.loop_scene_of(args.task, args.config, args)
+    elif args.objects is not None:
+        raise UsageError(f"--objects goes with a loop task ({', '.join(LOOP_TASKS)}), not {args.task}")
+    else:
+        scene = scene_for(args.task, args.config, src, snk)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -75,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         server = SimServer(session, args.robot, args.task, scene, state_hz=args.state_rate,
                            camera_hz=args.camera_rate, heartbeat_timeout=args.heartbeat_timeout)
-        print(f"handloop sim serve: robot {args.robot!r} ({args.task}, configuration {args.config or '-'}) on "
+        blocks = f", {len(scene.blocks)} blocks" if args.task in LOOP_TASKS else ""
+        print(f"handloop sim serve: robot {args.robot!r} ({args.task}, configuration {args.config or '-'}{blocks}) on "
               f"{', '.join(listen + args.connect) or args.zenoh_config}", file=sys.stderr, flush=True)
         try:
             server.run(stop)

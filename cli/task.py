@@ -147,11 +147,36 @@ def _wait(sup, task_id: str, states: queue.Queue):
         seen.append(st)
         if newest is None or (st.status, st.step, st.steps_done) != (newest.status, newest.step, newest.steps_done):
             _say(f"task {task_id}: {_line(st)}")
+        for o in _newly_settled(newest, st):
+            _say(f"task {task_id}: {_settled(o)}")
         newest = st
     return newest, seen
 
 
+def _objects(st) -> dict:
+    """A loop task's objects in state ``st`` by id (none for a single-object task)."""
+    from handloop.service.messages import LoopProgress
+
+    return {o.object: o for o in st.loop.objects} if st is not None and isinstance(st.loop, LoopProgress) else {}
+
+
+def _newly_settled(before, now) -> list:
+    """The objects of a loop task that settled (moved, skipped, ...) between two of its states."""
+    from handloop.service.messages import SETTLED
+
+    was = _objects(before)
+    return [o for o in _objects(now).values() if o.status in SETTLED and (o.object not in was or was[o.object].status not in SETTLED)]
+
+
+def _settled(o) -> str:
+    """One settled object of a loop task as a line."""
+    where = f", lies in {o.lies}" if o.status == "dropped" and o.lies else ""
+    return f"{o.object} {o.status} after {o.attempts} attempt(s){where}" + (f": {o.reason}" if o.reason and o.status != "moved" else "")
+
+
 def _result(final, seen) -> dict:
+    import msgspec
+
     report = final.report
     result = {"succeeded": "success", "cancelled": "cancelled"}.get(final.status, "failure")
     return {
@@ -162,7 +187,10 @@ def _result(final, seen) -> dict:
         "verdict_reasons": list(report.verdict_reasons) if report else [],
         "duration_s": report.duration_s if report else 0.0,
         "updates": [{"seq": s.seq, "stamp": s.stamp, "status": s.status, "step": s.step, "step_status": s.step_status,
-                     "steps_done": s.steps_done, "steps_total": s.steps_total, "position": s.position} for s in seen],
+                     "steps_done": s.steps_done, "steps_total": s.steps_total, "position": s.position,
+                     **({"current": s.loop.current, "moved": s.loop.moved, "left": s.loop.left} if _objects(s) else {})}
+                    for s in seen],
+        **({"loop": msgspec.to_builtins(final.loop)} if _objects(final) else {}),
     }
 
 
@@ -235,7 +263,7 @@ def _watch(sup, args: argparse.Namespace) -> int:
                     print(f"{time.strftime('%H:%M:%S')} executive {st.state}" + (f" {st.task_id}" if st.task_id else "")
                           + (f": {st.reason}" if st.reason else ""), flush=True)
                 continue
-            key = (st.status, st.step, st.step_status, st.steps_done, st.position)
+            key = (st.status, st.step, st.step_status, st.steps_done, st.position, tuple((o.object, o.status) for o in _objects(st).values()))
             if last.get(st.task_id) == key:
                 continue
             last[st.task_id] = key
@@ -257,8 +285,13 @@ def _line(st) -> str:
         parts.append(f"{st.step} {st.step_status}".strip())
     if st.steps_total:
         parts.append(f"{st.steps_done}/{st.steps_total} steps")
+    elif st.steps_done:  # (a loop task repeats its steps: no total)
+        parts.append(f"{st.steps_done} steps done")
     if st.failed_step:
         parts.append(f"failed at {st.failed_step}")
+    if _objects(st):  # a loop task: its current object and the counts
+        loop = st.loop
+        parts.append((f"{loop.current}, " if loop.current else "") + f"{loop.moved} moved, {loop.left} left")
     line = ", ".join(parts)
     return line + (f": {st.reason}" if st.reason else "")
 

@@ -6,18 +6,32 @@ among the installed and configured trees (:class:`TreeCatalog`, by name only: no
 request becomes a path), the containers and the object in the cell's scene, and the skill in the
 library, looked up by the paper's task description (task kind, source kind, sink kind, object).
 A request that cannot run is :class:`Rejected` with the field at fault and why.
+
+A **loop task** (``empty_crate``, ``empty_box``, ``empty_shelf``: a tree that chooses its objects
+with ``NextObject``) names no object (or ``all``): it moves every object of its source. Its
+skill is the one of the transfer it repeats (:class:`LoopKind`, the cell's), looked up for the
+object that transfer was taught with.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
 from handloop import trees
 from handloop.executive.scene import Scene
-from handloop.service.messages import TaskRequest
+from handloop.executive.trees.checks import node_type
+from handloop.executive.trees.document import read_document
+from handloop.executive.trees.problems import TreeError
+from handloop.executive.trees.xmldoc import XElement
+from handloop.service.messages import ALL, MAX_LOOP_OBJECTS, TaskRequest
 from handloop.skills.library import NoSkill
+
+LOOP_NODE = "NextObject"  # a tree with this node chooses its objects itself: a loop tree
 
 
 class Rejected(ValueError):
@@ -43,6 +57,7 @@ class TreeCatalog:
 
     def __init__(self, folders: list[Path] | tuple[Path, ...] = ()) -> None:
         self._trees: dict[str, Path] = {p.stem: p for p in sorted(trees.directory().glob("*.xml"))}
+        self._loops: dict[Path, bool] = {}
         for folder in folders:
             if not Path(folder).is_dir():
                 raise FileNotFoundError(f"tree folder {folder} does not exist")
@@ -55,6 +70,32 @@ class TreeCatalog:
     def path(self, name: str) -> Path | None:
         """The file of tree ``name`` (None: no such tree)."""
         return self._trees.get(name)
+
+    def is_loop(self, name: str) -> bool:
+        """Whether tree ``name`` is a loop tree (it chooses its objects with ``NextObject``);
+        :class:`TreeError` (file:line) when its file cannot be read."""
+        path = self._trees[name]
+        if path not in self._loops:
+            doc = read_document(path)
+            self._loops[path] = any(node_type(e)[0] == LOOP_NODE for tree in doc.trees.values() for e in _walk(tree))
+        return self._loops[path]
+
+
+def _walk(element: XElement) -> Iterator[XElement]:
+    yield element
+    for child in element.children:
+        yield from _walk(child)
+
+
+@dataclass(frozen=True)
+class LoopKind:
+    """A loop task the cell runs: the transfer it repeats, and the object that transfer was taught
+    with (what the object loop maps to every object, :mod:`handloop.executive.object_frames`)."""
+
+    transfer: str  # the repeated transfer's task kind: its skill is looked up under it
+    object: str  # the taught object's id (the skill's object)
+    T_source_object: np.ndarray  # where the taught object stood in the source frame
+    size: tuple[float, float, float]  # the taught object's size (m)
 
 
 @dataclass(frozen=True)
@@ -69,21 +110,35 @@ class Admitted:
     source_kind: str
     sink_kind: str
     skill: str | None  # the skill's id (None: none yet, a teach-in is needed)
+    loop: LoopKind | None = None  # a loop task: what it repeats (``object`` is then ``all``)
+    objects: tuple[str, ...] = ()  # a loop task: the objects its source holds in the cell's scene
 
 
-def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Skills, teach_in: bool) -> Admitted:
+def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Skills, teach_in: bool,
+          loops: Mapping[str, LoopKind] | None = None) -> Admitted:
     """``request`` resolved against the cell, or :class:`Rejected`.
 
     ``teach_in``: whether this executive can teach a missing skill in (then a request without a
-    skill is admitted and waits for its teach-in; otherwise it is rejected).
+    skill is admitted and waits for its teach-in; otherwise it is rejected). ``loops``: the loop
+    tasks the cell runs, by loop kind (none: a loop task is rejected).
     """
     name = request.tree or request.kind
+    field = "tree" if request.tree else "kind"
     tree = catalog.path(name)
     if tree is None:
-        field = "tree" if request.tree else "kind"
         what = "tree" if request.tree else "task kind"
         raise Rejected(field, f"unknown {what} {name!r} (known: {', '.join(catalog.names)})")
     task_kind = request.kind or request.tree
+    loops = loops or {}
+    try:
+        is_loop = catalog.is_loop(name)
+    except TreeError as e:
+        raise Rejected(field, f"tree {name!r} cannot be read: {e}") from None
+    if is_loop or task_kind in loops:
+        return _admit_loop(request, scene, tree, is_loop, task_kind, library, teach_in, loops)
+    if request.object == ALL:
+        raise Rejected("object", f"object {ALL!r} asks for a loop task, and {name} moves one object"
+                                 f" (loop tasks here: {', '.join(sorted(loops)) or 'none'})")
     blocks = [b.id for b in scene.blocks]
     containers = [c.id for c in scene.containers]
     obj = request.object or _only("object", blocks, "object")
@@ -92,11 +147,7 @@ def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Ski
     source = request.source or scene.block(obj).inside
     if source not in containers:
         raise Rejected("source", f"unknown container {source!r} (the cell holds: {', '.join(containers)})")
-    sink = request.sink or _only("sink", [c for c in containers if c != source], "container other than the source")
-    if sink not in containers:
-        raise Rejected("sink", f"unknown container {sink!r} (the cell holds: {', '.join(containers)})")
-    if sink == source:
-        raise Rejected("sink", f"the sink {sink!r} is the source")
+    sink = _sink(request, containers, source)
     src_kind, snk_kind = scene.container(source).kind, scene.container(sink).kind
     try:
         skill = str(library.lookup(task_kind, src_kind, snk_kind, obj).id)
@@ -105,6 +156,49 @@ def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Ski
             raise Rejected("kind", f"{e} (and this executive has no teach-in)") from None
         skill = None
     return Admitted(task_kind, tree, source, sink, obj, src_kind, snk_kind, skill)
+
+
+def _admit_loop(request: TaskRequest, scene: Scene, tree: Path, is_loop: bool, task_kind: str, library: Skills,
+                teach_in: bool, loops: Mapping[str, LoopKind]) -> Admitted:
+    """A loop task resolved: the tree is a loop tree, the cell runs the loop kind, the source holds
+    objects, and the skill of the transfer it repeats is in the library."""
+    if not is_loop:
+        raise Rejected("tree", f"tree {tree.stem!r} moves one object (it has no {LOOP_NODE}), so it cannot run the loop task {task_kind}")
+    # A cell's own loop tree may name the transfer it repeats as its kind.
+    kind = loops.get(task_kind) or next((k for k in loops.values() if k.transfer == task_kind), None)
+    if kind is None:
+        raise Rejected("kind" if request.kind else "tree", f"{tree.stem} is a loop tree, and this executive runs no loop task "
+                       f"{task_kind!r} (its loop tasks: {', '.join(sorted(loops)) or 'none'})")
+    if request.object not in ("", ALL):
+        raise Rejected("object", f"a loop task moves every object of its source: leave object out or give {ALL!r}, not {request.object!r}")
+    containers = [c.id for c in scene.containers]
+    holding = sorted({b.inside for b in scene.blocks if b.inside in containers})
+    source = request.source or _only("source", holding, "container holding objects")
+    if source not in containers:
+        raise Rejected("source", f"unknown container {source!r} (the cell holds: {', '.join(containers)})")
+    objects = tuple(b.id for b in scene.blocks if b.inside == source)
+    if not objects:
+        raise Rejected("source", f"the source {source!r} holds no object in this cell")
+    if len(objects) > MAX_LOOP_OBJECTS:
+        raise Rejected("source", f"the source {source!r} holds {len(objects)} objects; a loop task reports at most {MAX_LOOP_OBJECTS}")
+    sink = _sink(request, containers, source)
+    src_kind, snk_kind = scene.container(source).kind, scene.container(sink).kind
+    try:
+        skill = str(library.lookup(kind.transfer, src_kind, snk_kind, kind.object).id)
+    except NoSkill as e:  # a loop is not taught: its transfer is, as a single-object task first
+        how = (f"teach {kind.transfer} first (a {kind.transfer} task and the teach action, in a cell holding its one object),"
+               " then ask for the loop" if teach_in else "and this executive has no teach-in")
+        raise Rejected("kind" if request.kind else "tree", f"{e} ({how})") from None
+    return Admitted(kind.transfer, tree, source, sink, ALL, src_kind, snk_kind, skill, kind, objects)
+
+
+def _sink(request: TaskRequest, containers: list[str], source: str) -> str:
+    sink = request.sink or _only("sink", [c for c in containers if c != source], "container other than the source")
+    if sink not in containers:
+        raise Rejected("sink", f"unknown container {sink!r} (the cell holds: {', '.join(containers)})")
+    if sink == source:
+        raise Rejected("sink", f"the sink {sink!r} is the source")
+    return sink
 
 
 def _only(field: str, candidates: list[str], what: str) -> str:

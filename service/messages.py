@@ -15,7 +15,7 @@ from __future__ import annotations
 import re
 from typing import Annotated, Literal
 
-from msgspec import Meta, Struct
+from msgspec import UNSET, Meta, Struct, UnsetType
 
 from handloop.executive.bridge import messages as bridge
 from handloop.executive.bridge.messages import Message, MessageError, decode, encode  # noqa: F401  (one place to import from)
@@ -30,6 +30,8 @@ Text = Annotated[str, Meta(max_length=2000)]
 Stamp = Annotated[float, Meta(ge=0.0, le=1e11)]  # wall clock, s since the epoch
 Count = Annotated[int, Meta(ge=0, le=2**63 - 1)]
 Priority = Annotated[int, Meta(ge=0, le=9)]
+
+ALL = "all"  # a loop task's object: every object in the source
 
 Status = Literal["queued", "running", "paused", "succeeded", "failed", "cancelled", "teach_in_needed"]
 FINAL: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
@@ -128,6 +130,42 @@ class RunSummary(Struct, forbid_unknown_fields=True, kw_only=True):
     verdict_reasons: Annotated[list[Text], Meta(max_length=100)] = []
 
 
+ObjectStatus = Literal["waiting", "moving", "moved", "skipped", "not pickable", "dropped"]
+SETTLED: frozenset[str] = frozenset({"moved", "skipped", "not pickable", "dropped"})  # no longer changes
+Note = Annotated[str, Meta(max_length=500)]
+MAX_LOOP_OBJECTS = 64  # objects a loop task reports (and so may have in its source)
+
+
+class ObjectState(Struct, forbid_unknown_fields=True, kw_only=True):
+    """One object of a loop task: what became of it so far.
+
+    ``status``: waiting (not chosen yet), moving (the current one), and once settled moved (in
+    the sink), skipped (given up after its transfer failed twice), not pickable (the fingers do
+    not fit around it or its approach does not plan) or dropped (it fell where no retry reaches).
+    """
+
+    object: TaskId
+    status: ObjectStatus
+    attempts: Annotated[int, Meta(ge=0, le=1000)] = 0  # transfers started for it
+    place: Annotated[int, Meta(ge=0, le=100000)] | None = None  # its place in the sink (sink_places' index)
+    reason: Note = ""  # skipped, not pickable, dropped: why
+    cause: Annotated[str, Meta(max_length=32)] = ""  # the reason's cause (executive.causes), "" when nothing failed
+    lies: Ident = ""  # where it was last found: a container's id, gripper, table or outside ("" : not looked yet)
+    failures: Annotated[list[Note], Meta(max_length=4)] = []  # per failed attempt: the step and its unmet condition
+    cycle_s: Annotated[float, Meta(ge=0.0, le=1e7)] | None = None  # chosen to settled, s (robot clock)
+
+
+class LoopProgress(Struct, forbid_unknown_fields=True, kw_only=True):
+    """A loop task's progress over its objects (``TaskState.loop``): the current one, the counts,
+    each object's state, and at the end why the loop ended."""
+
+    current: Ident = ""  # the object being moved now ("" between objects)
+    moved: Annotated[int, Meta(ge=0, le=MAX_LOOP_OBJECTS)] = 0
+    left: Annotated[int, Meta(ge=0, le=MAX_LOOP_OBJECTS)] = 0  # waiting or moving: still to settle
+    objects: Annotated[list[ObjectState], Meta(max_length=MAX_LOOP_OBJECTS)] = []
+    ended: Text = ""  # why the loop ended (empty(source) holds, the sink is full, nothing left can be picked)
+
+
 class TaskState(_Asked, forbid_unknown_fields=True, kw_only=True):
     """Executive -> supervisor (``task/state/<task_id>``), on every change and at least every second
     while the task is not final: where the task stands."""
@@ -148,6 +186,9 @@ class TaskState(_Asked, forbid_unknown_fields=True, kw_only=True):
     accepted_at: Stamp = 0.0
     started_at: Stamp = 0.0
     ended_at: Stamp = 0.0
+    # Only in a loop task's states (left out of the encoding otherwise, so a single-object task's
+    # states are what they were before loop tasks): its progress object by object.
+    loop: LoopProgress | UnsetType = UNSET
 
 
 class ExecutiveState(Message, forbid_unknown_fields=True, kw_only=True):
@@ -185,11 +226,12 @@ for _cls, _kind, _bytes in (
 ):
     bridge.register(_cls, _kind, _bytes)
 
-_AT = re.compile(r"at `\$\.([A-Za-z_]+)|field `([A-Za-z_]{1,64})`")
+_AT = re.compile(r"at `\$\.([A-Za-z_]+)")
+_FIELD = re.compile(r"field `([A-Za-z_]{1,64})`")
 
 
 def field_of(error: MessageError | str) -> str:
-    """The top-level field a decode error names (``sink`` for ``... - at `$.sink```, or an unknown
-    or missing field's name; "" if none)."""
-    found = _AT.search(str(error))
-    return (found.group(1) or found.group(2)) if found else ""
+    """The top-level field a decode error names (``sink`` for ``... - at `$.sink```, ``loop`` for
+    anything wrong inside it, else an unknown or missing top-level field's name; "" if none)."""
+    found = _AT.search(str(error)) or _FIELD.search(str(error))
+    return found.group(1) if found else ""

@@ -21,21 +21,25 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Callable, Protocol
 
 import msgspec
 
 from handloop.executive.bridge.run import RemoteCell, RemoteReport
+from handloop.executive.loop_run import LoopRun
 from handloop.executive.robot import RobotError
 from handloop.executive.scene import Scene
 from handloop.service import messages as m
-from handloop.service.admission import Admitted, Rejected, TreeCatalog, admit
-from handloop.service.progress import Progress
+from handloop.service.admission import Admitted, LoopKind, Rejected, TreeCatalog, admit
+from handloop.service.progress import Progress, loop_progress, loop_waiting
 from handloop.service.queue import QueueFull, TaskQueue
 from handloop.service.tasklog import TaskLog
 from handloop.service.teach import Taught, TeachIn, TeachInError, TeachJob
 from handloop.skills.reproduce import LibraryProvider
+from handloop.skills.rules import SkillError
+from handloop.skills.taught_object import taught_object
 
 BEAT_S = 1.0  # states of unfinished tasks are republished at least this often
 RECONNECT_S = 1.0  # how long one attempt to find a lost robot waits
@@ -75,9 +79,11 @@ class TaskService:
         teach_in: TeachIn | None = None,
         task_timeout: float = 600.0,
         log_dir: Path | None = None,
+        loops: Mapping[str, LoopKind] | None = None,
     ) -> None:
         """``cell`` makes the robot's bridge client (again after the robot was lost); ``library``
-        opens the skill library (once per thread that uses it: SQLite connections stay in theirs)."""
+        opens the skill library (once per thread that uses it: SQLite connections stay in theirs);
+        ``loops``: the loop tasks this cell runs, by loop kind (none: loop tasks are rejected)."""
         self.robot = robot
         self.scene = scene
         self.executive_id = uuid.uuid4().hex[:12]
@@ -89,6 +95,7 @@ class TaskService:
         self._teach_in = teach_in
         self._task_timeout = task_timeout
         self._log_dir = log_dir
+        self._loops = dict(loops or {})
         self._lock = threading.RLock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -143,13 +150,15 @@ class TaskService:
             if len(self._queue) >= self._queue.capacity:
                 return _rejected(request, "", f"queue full ({self._queue.capacity} tasks waiting)")
         try:
-            admitted = admit(request, self.scene, self._catalog, self._library(), self._teach_in is not None)
+            admitted = self._admit(request)
         except Rejected as e:
             return _rejected(request, e.field, str(e))
         now = time.time()
         state = m.TaskState(version=m.VERSION, task_id=request.task_id, seq=0, stamp=now, status="queued",
                             kind=request.kind, tree=request.tree, source=admitted.source, sink=admitted.sink, object=admitted.object,
                             priority=request.priority, accepted_at=now)
+        if admitted.loop is not None:
+            state.loop = loop_waiting(admitted.objects)
         with self._wake:
             if request.task_id in self._tasks:  # (only the desk submits, but stay exact)
                 return self._repeat(self._tasks[request.task_id], request)
@@ -277,7 +286,7 @@ class TaskService:
         self._publish(task)
         self._publish_executive()
         try:
-            admitted = admit(task.request, self.scene, self._catalog, self._library(), self._teach_in is not None)
+            admitted = self._admit(task.request)
         except Rejected as e:  # the cell or the library changed since it was accepted
             return self._finish(task, "failed", str(e))
         if admitted.skill is not None:
@@ -291,12 +300,21 @@ class TaskService:
                                     f"skill {taught.skill} stored for the next request",
                                     report=m.RunSummary(success=True, judged=taught.judged, verdict_success=taught.judged))
             skill = taught.skill
-        progress = Progress()
+        segments = LibraryProvider(self._library())
+        inputs = {"source": admitted.source, "sink": admitted.sink, "object": admitted.object, "skill": skill}
+        loop: LoopRun | None = None
+        if admitted.loop is not None:  # the object loop as the run's objects service, as the sim's loop runs it
+            try:
+                loop = LoopRun.of(taught_object(self._library().get(int(skill)), admitted.loop.T_source_object, admitted.loop.size),
+                                  segments, admitted.objects)
+            except SkillError as e:  # a skill that teaches no object-relative transfer fails its task, not the service
+                return self._finish(task, "failed", f"the loop cannot repeat skill {skill}: {e}")
+            segments, inputs = loop.segments, LoopRun.inputs(admitted.source, admitted.sink, skill)
+        progress = Progress(loop.loop if loop is not None else None)
         clock = _RunClock(self._task_timeout)
         log_path = self._log_dir / f"{s.task_id}.jsonl" if self._log_dir is not None else None
         try:
-            report = self._cell.run(admitted.tree, LibraryProvider(self._library()),
-                                    {"source": admitted.source, "sink": admitted.sink, "object": admitted.object, "skill": skill},
+            report = self._cell.run(admitted.tree, segments, inputs, services=loop.services if loop is not None else None,
                                     timeout_s=None, log_path=log_path, on_start=progress.attach,
                                     on_tick=lambda _: self._follow(task, progress, clock),
                                     cancel=lambda: self._cancel is not None or clock.over(),
@@ -305,7 +323,13 @@ class TaskService:
             return self._finish(task, "failed", str(e))
         except Exception as e:  # a broken tree or skill fails its task, not the service
             return self._finish(task, "failed", f"internal error {type(e).__name__}: {e}")
+        if progress.loop is not None:  # each object's result as the loop ended (the judge's verdict is in the report)
+            with self._lock:
+                s.loop = loop_progress(progress.loop)
         self._conclude(task, report, clock)
+
+    def _admit(self, request: m.TaskRequest) -> Admitted:
+        return admit(request, self.scene, self._catalog, self._library(), self._teach_in is not None, self._loops)
 
     def _follow(self, task: _Task, progress: Progress, clock: _RunClock) -> None:
         """After each tick: publish when the step, its status or the progress changed."""
@@ -319,6 +343,8 @@ class TaskService:
         with self._lock:
             s.step, s.step_status, s.steps_done, s.steps_total = snap.step, snap.step_status, snap.steps_done, snap.steps_total
             s.live_tree = progress.tree_text()
+            if progress.loop is not None:
+                s.loop = loop_progress(progress.loop)
             if status != s.status:
                 s.status = status
                 self._log.update(s)

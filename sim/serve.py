@@ -10,7 +10,10 @@ stream, the requests, the heartbeat watchdog, the liveliness token. On top, what
   reads only with ``--perception truth``;
 - a TCP servo (:class:`~handloop.sim.servo.TcpServo`) for the ``servo`` stream of a teach-in;
 - the physics judge: a ``sim/judge`` request lets the block settle, judges the task, replies
-  with the verdict and publishes it on ``sim/verdict`` (and prints it on stdout as JSON).
+  with the verdict and publishes it on ``sim/verdict`` (and prints it on stdout as JSON). The
+  scene of a loop task (``empty_crate``, ``empty_box``, ``empty_shelf``: several blocks in the
+  source, :func:`~handloop.sim.configurations.objects_scene`) is judged block by block, as the
+  sim's own loop is (:func:`~handloop.sim.object_session.judge_blocks`).
 
 Threads: the control loop (this module's :meth:`SimServer.run`) owns the physics; it steps to
 wall time, publishes, and waits for requests until the next step. Rendering runs on its own
@@ -38,7 +41,9 @@ from handloop.executive.bridge.server import HEARTBEAT_TIMEOUT, RobotServer
 from handloop.executive.motion.limits import Limits
 from handloop.executive.perception.camera import CameraModel
 from handloop.executive.scene import Scene
+from handloop.sim.configurations import LOOP_TASKS
 from handloop.sim.judge import judge
+from handloop.sim.object_session import judge_blocks
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimRobot
 from handloop.sim.servo import TcpServo
@@ -136,15 +141,7 @@ class SimServer:
 
     def _judge(self, query: zenoh.Query, req: m.JudgeRequest) -> None:
         spans = [(s.t_start, s.t_end, s.name) for s in req.steps]
-        v = judge(self.sim, self.task, self.scene, step_of_time=spans)
-        x, y, yaw = g.planar_of(v.block_pose)
-        verdict = m.Verdict(
-            version=m.VERSION, task=self.task, success=bool(v.success), reasons=[r[:2000] for r in v.reasons][:100],
-            collisions=[m.Collision(bodies=[c.a, c.b], step=c.step, t=max(c.t_start, 0.0), force_n=min(max(c.force, 0.0), 1e9))
-                        for c in v.collisions][:1000],
-            block_pose=[round(float(x), 4), round(float(y), 4), round(float(v.block_pose[2, 3]), 4), round(float(np.degrees(yaw)), 2)],
-            stamp=self.sim.time,
-        )
+        verdict = self._loop_verdict(spans) if self.task in LOOP_TASKS else self._verdict(spans)
         payload = m.encode(verdict)
         with query:
             query.reply(query.key_expr, payload)
@@ -153,6 +150,26 @@ class SimServer:
         print(json.dumps({"verdict": {"task": verdict.task, "success": verdict.success, "reasons": verdict.reasons,
                                       "collisions": [c.bodies for c in verdict.collisions], "block_pose": verdict.block_pose,
                                       "stamp": round(verdict.stamp, 3)}}), flush=True)
+
+    def _verdict(self, spans: list) -> m.Verdict:
+        """The judge of a single transfer: its block at rest in the sink, no contact a step does not allow."""
+        v = judge(self.sim, self.task, self.scene, step_of_time=spans)
+        x, y, yaw = g.planar_of(v.block_pose)
+        return m.Verdict(
+            version=m.VERSION, task=self.task, success=bool(v.success), reasons=[r[:2000] for r in v.reasons][:100],
+            collisions=_collisions(v.collisions),
+            block_pose=[round(float(x), 4), round(float(y), 4), round(float(v.block_pose[2, 3]), 4), round(float(np.degrees(yaw)), 2)],
+            stamp=self.sim.time,
+        )
+
+    def _loop_verdict(self, spans: list) -> m.Verdict:
+        """The judge of a loop task: every block at rest on the sink's floor, no contact a step does
+        not allow (a block standing in a container is no collision); no one block's pose."""
+        judged, found = judge_blocks(self.sim, self.scene, self.task, spans)
+        reasons = list(dict.fromkeys(r for why in judged.values() for r in why))  # (a box's open lid: once, not per block)
+        reasons += [f"collision {c.a} - {c.b} during {c.step or 'no step'} at t={c.t_start:.3f} s ({c.force:.1f} N)" for c in found]
+        return m.Verdict(version=m.VERSION, task=self.task, success=not reasons, reasons=[r[:2000] for r in reasons][:100],
+                         collisions=_collisions(found), stamp=self.sim.time)
 
     def close(self) -> None:
         """Undeclare everything and stop the frame thread (the session stays open)."""
@@ -170,6 +187,10 @@ def stop_time(dq: np.ndarray, limits: Limits = Limits()) -> float:
     profile: per joint, decelerating at the acceleration limit plus ramping it up and down."""
     a, j = limits.ddq, limits.dddq
     return float(np.max(np.abs(dq) / a + a / j)) + STOP_MARGIN
+
+
+def _collisions(found: list) -> list[m.Collision]:
+    return [m.Collision(bodies=[c.a, c.b], step=c.step, t=max(c.t_start, 0.0), force_n=min(max(c.force, 0.0), 1e9)) for c in found][:1000]
 
 
 def _answer(query: zenoh.Query, payload: bytes) -> None:

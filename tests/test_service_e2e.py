@@ -16,6 +16,7 @@ import sqlite3
 import time
 from typing import Iterator
 
+import msgspec
 import pytest
 
 from handloop.executive.bridge import messages as bm
@@ -36,9 +37,9 @@ def library(tmp_path_factory) -> str:
     return taught_library(TASK, tmp_path_factory.mktemp("service"))
 
 
-def _sim(port: int, config: int = 3):
-    return process(["-m", "handloop.cli", "sim", "serve", "--robot", ROBOT, "--task", TASK, "--config", str(config),
-                    "--listen", endpoint(port), "--heartbeat-timeout", "2.0", "--duration", "300"], timeout=310)
+def _sim(port: int, config: int = 3, task: str = TASK, *extra: str):
+    return process(["-m", "handloop.cli", "sim", "serve", "--robot", ROBOT, "--task", task, "--config", str(config),
+                    "--listen", endpoint(port), "--heartbeat-timeout", "2.0", "--duration", "300", *extra], timeout=310)
 
 
 def _serve(library: str, robot_port: int, port: int, task_log: str, *extra: str):
@@ -249,3 +250,34 @@ def test_a_lost_robot_fails_its_task_and_the_executive_finds_it_again(library, t
     print(f"sim killed -> task failed {(lost.ended_at - t_kill) * 1000:.0f} ms: {lost.reason}")
     assert lost.failed_step == "move" and "robot lost" in lost.reason
     assert lost.ended_at - t_kill < 5.0
+
+
+def test_a_supervisor_empties_a_crate_block_by_block_following_each_one(library, tmp_path):
+    """empty_crate with two blocks: one request, every block moved (judged by the sim), each
+    block's progress and result streamed while the loop runs."""
+    robot_port, port = free_port(), free_port()
+    cell = ("--objects", "2", "--layout-seed", "0")
+    with _sim(robot_port, 1, "empty_crate", *cell), \
+            _serve(library, robot_port, port, str(tmp_path / "tasks.db"), "--scene", "empty_crate", "--config", "1", *cell) as serve, \
+            watching(port) as watch:
+        with _task(port, "submit", "--task", "empty_crate", "--id", "e1", "--wait", "--json", timeout=150) as submit:
+            out, err = submit.communicate(timeout=150)
+        stop(serve)
+    result = json.loads(out)
+    assert submit.returncode == 0, (result, err[-3000:])
+    assert result["result"] == "success" and result["judged"] and result["verdict_success"], result["verdict_reasons"]
+    loop = result["loop"]
+    assert (loop["moved"], loop["left"], loop["current"], loop["ended"]) == (2, 0, "", "empty(source) holds")
+    assert [(o["object"], o["status"], o["lies"]) for o in loop["objects"]] == [("block_1", "moved", "sink"), ("block_2", "moved", "sink")]
+    assert all(o["attempts"] >= 1 and o["cycle_s"] > 0 and o["place"] is not None for o in loop["objects"])
+    # Followed as it went: each block the current one in turn, then settled, the count never going back.
+    states = sorted(watch.of("e1"), key=lambda s: s.seq)
+    assert all(s.loop is not msgspec.UNSET for s in states) and states[0].loop.left == 2
+    currents = [c for c, _ in itertools.groupby(s.loop.current for s in states if s.loop.current)]
+    assert sorted(currents) == ["block_1", "block_2"]
+    moved = [s.loop.moved for s in states]
+    assert moved == sorted(moved) and 1 in moved and moved[-1] == 2
+    one = next(s.loop for s in states if s.loop.moved == 1)  # one block settled while the other was still to go
+    assert {o.status for o in one.objects} in ({"moved", "moving"}, {"moved", "waiting"})
+    for obj in ("block_1", "block_2"):
+        assert f"task e1: {obj} moved after 1 attempt(s)" in err or f"task e1: {obj} moved after 2 attempt(s)" in err

@@ -113,12 +113,14 @@ class RemoteCell:
         return self._services
 
     def run(self, tree: str | Path, segments: SegmentProvider, inputs: dict[str, str], *, log_path: str | Path | None = None,
-            timeout_s: float | None = 180.0, connect_timeout: float = 20.0, watch: bool = False, **hooks) -> RemoteReport:
+            timeout_s: float | None = 180.0, connect_timeout: float = 20.0, watch: bool = False, services: dict | None = None,
+            **hooks) -> RemoteReport:
         """Tick ``tree`` against the robot (:func:`~handloop.executive.task.run_task`, ``hooks`` are its
         ``on_tick``, ``on_start``, ``cancel``, ``hold``); then ask the robot to judge the run (not a
-        cancelled one: there is nothing to judge)."""
+        cancelled one: there is nothing to judge). ``services``: the run's own, besides the cell's
+        (a loop tree's object loop, :class:`~handloop.executive.loop_run.LoopRun`)."""
         report = run_task(tree, self.robot, self.clock, self.sensors, segments, WorldStepPlanner(speed=self.speed), scene=self.scene,
-                          inputs=inputs, services=self.services(connect_timeout), containers_known=self.camera is None,
+                          inputs=inputs, services={**self.services(connect_timeout), **(services or {})}, containers_known=self.camera is None,
                           rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path, watch=watch, plan=self.plan, **hooks)
         judge = self.robot.lost is None and not report.cancelled
         verdict = _ask_judge(self.session, self.robot, report.records) if judge else None
