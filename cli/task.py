@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             p.add_argument("--tree", metavar="NAME", help="run this installed or configured tree instead of the kind's")
             p.add_argument("--source", default="", metavar="ID", help="source container (default: where the object is)")
             p.add_argument("--sink", default="", metavar="ID", help="sink container (default: the cell's only other one)")
-            p.add_argument("--object", default="", metavar="ID", help="object to move (default: the cell's only one)")
+            p.add_argument("--object", default="", metavar="ID", help="object to move (default: the cell's only one; a loop task, e.g. empty_crate: none or all)")
             p.add_argument("--priority", type=int, default=0, metavar="0-9", help="higher runs first (default 0)")
             p.add_argument("--id", metavar="TASK_ID", help="the task's id (default: a new random one); resubmitting it is safe")
             p.add_argument("--wait", action="store_true", help="follow the task until it ends; exit 0 only on success")

@@ -150,7 +150,7 @@ class ObjectState(Struct, forbid_unknown_fields=True, kw_only=True):
     place: Annotated[int, Meta(ge=0, le=100000)] | None = None  # its place in the sink (sink_places' index)
     reason: Note = ""  # skipped, not pickable, dropped: why
     cause: Annotated[str, Meta(max_length=32)] = ""  # the reason's cause (executive.causes), "" when nothing failed
-    lies: Ident = ""  # where it was last found: a container's id, gripper, table or outside ("" : not looked yet)
+    lies: Ident = ""  # where it was last found: a container's id, gripper, table, outside, unknown (lost); "": not settled
     failures: Annotated[list[Note], Meta(max_length=4)] = []  # per failed attempt: the step and its unmet condition
     cycle_s: Annotated[float, Meta(ge=0.0, le=1e7)] | None = None  # chosen to settled, s (robot clock)
 

@@ -281,3 +281,25 @@ def test_a_supervisor_empties_a_crate_block_by_block_following_each_one(library,
     assert {o.status for o in one.objects} in ({"moved", "moving"}, {"moved", "waiting"})
     for obj in ("block_1", "block_2"):
         assert f"task e1: {obj} moved after 1 attempt(s)" in err or f"task e1: {obj} moved after 2 attempt(s)" in err
+
+
+def test_a_loop_task_cancelled_mid_transfer_stops_the_arm_and_reports_the_block_under_way(library, tmp_path):
+    robot_port, port = free_port(), free_port()
+    cell = ("--objects", "2")
+    with _sim(robot_port, 1, "empty_crate", *cell), \
+            _serve(library, robot_port, port, str(tmp_path / "tasks.db"), "--scene", "empty_crate", "--config", "1", *cell) as serve, \
+            watching(robot_port, port) as watch:
+        assert watch.sup.submit(m.TaskRequest(version=m.VERSION, task_id="c1", kind="empty_crate")).accepted
+        wait_for(lambda: watch.status("c1") == "running" and watch.newest("c1").step == "move" and watch.moving(), 120,
+                 "c1 to move its first block", every=0.005)
+        assert watch.sup.act("cancel", "c1").accepted
+        wait_for(lambda: watch.status("c1") == "cancelled", 30, "c1 to end cancelled")
+        ended = watch.newest("c1")
+        time.sleep(0.5)
+        stop(serve)
+    loop = ended.loop
+    assert ended.failed_step == "move" and ended.report.steps[-1].status == "HALTED"
+    assert loop.current and loop.moved == 0 and loop.left == 2 and loop.ended == ""
+    assert {o.object: o.status for o in loop.objects}[loop.current] == "moving"  # the block in hand when it stopped
+    after = [s for s in watch.robot if s.sent_ns / 1e9 >= ended.ended_at]
+    assert after and all(max(map(abs, s.dq)) < 0.01 for s in after)  # at rest once the task said cancelled
