@@ -72,7 +72,8 @@ def test_an_instant_action_is_one_of_four_or_refused_naming_the_field(fields):
     try:
         got = m.decode(m.InstantAction, msgspec.msgpack.encode(fields))
     except m.MessageError as e:
-        assert m.field_of(e) in ("version", "action", "task_id", "extra"), str(e)
+        # the field at fault, or (two long fields of 4-byte characters) the whole message too large
+        assert m.field_of(e) in ("version", "action", "task_id", "extra") or "more than the 256" in str(e), str(e)
         return
     assert got.action in ("cancel", "pause", "resume", "teach") and len(got.task_id) <= 64
 
