@@ -2,6 +2,7 @@
 
 ``study``: random placements x teacher styles x methods (or, with ``--spread-styles``, each
 placement from one style in turn); in worker processes (``--jobs``) or on a Ray cluster (``--ray``).
+``loops``: the same for the many-objects loops, x block layouts (:mod:`handloop.cli.loop_study`).
 
 Writes into ``--out`` (default ``study``): ``runs.csv`` (one row per run), ``summary.md`` (success
 per task, style and method with Wilson 95 % intervals, placements classed unreachable, causes) and
@@ -20,7 +21,7 @@ import argparse
 import time
 from pathlib import Path
 
-from handloop.cli import options
+from handloop.cli import loop_study, options
 from handloop.cli.errors import CommandError, UsageError
 from handloop.sim.configurations import CONFIGURATIONS, TASKS
 from handloop.sim.series import SERIES1_METHODS, SERIES2_METHODS, grid
@@ -31,11 +32,11 @@ STYLE_NAMES = (*STYLES, "random")
 DEFAULT_N = 20
 
 NAME = "experiment"
-HELP = "run a study (random placements) or the paper's experiment series 1 and 2"
+HELP = "run a study (random placements; of the object loops too) or the paper's experiment series 1 and 2"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="experiment", required=True, metavar="{study,series1,series2}")
+    sub = parser.add_subparsers(dest="experiment", required=True, metavar="{study,loops,series1,series2}")
     s = sub.add_parser("study", help="random placements of source and sink, every method, judged by physics")
     s.add_argument("--task", default="all", choices=(*TASKS, "all"), help="task kind, or 'all' three (default)")
     count = s.add_mutually_exclusive_group()
@@ -57,6 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--out", default="study", metavar="DIR", help="folder for runs.csv, summary.md and the plots (default ./study)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     options.speed(s)
+    loop_study.add_arguments(sub.add_parser("loops", help="the many-objects loops over random placements, teacher styles "
+                                                          "and block layouts, every block judged by physics"))
 
     s1 = sub.add_parser("series1", help="the paper's series 1: every task kind taught in configuration 1, reproduced in 1-8")
     s1.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="task kinds (default: all three)")
@@ -100,6 +103,9 @@ def _out_dir(text: str) -> Path:
 def run(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.experiment == "loops":
+        loop_study.check(args)
+        return loop_study.run(args, _out_dir(args.out))
     if args.experiment != "study":
         return _run_series(args)
     from handloop.sim.study import run_study

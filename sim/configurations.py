@@ -96,15 +96,16 @@ def configuration(number: int) -> Configuration:
         raise SceneError(f"configuration must be one of {sorted(CONFIGURATIONS)}, got {number!r}") from None
 
 
-def container(cid: str, kind: str, pose: Pose, first_marker: int) -> ContainerSpec:
+def container(cid: str, kind: str, pose: Pose, first_marker: int,
+              inner: tuple[float, float, float] | None = None) -> ContainerSpec:
     """A source or sink of a kind at a pose (x, y, yaw_deg), with its kind's standard dimensions
-    (:mod:`executive.container_kinds`) and its markers placed."""
+    (:mod:`executive.container_kinds`; ``inner`` replaces its inner size) and its markers placed."""
     x, y, yaw_deg = pose
     try:
         k = container_kind(kind)
     except UnknownKind as e:
         raise SceneError(str(e)) from None
-    c = ContainerSpec(cid, kind, (x, y, float(np.radians(yaw_deg))), inner=k.inner, elevation=k.elevation, lip=k.lip)
+    c = ContainerSpec(cid, kind, (x, y, float(np.radians(yaw_deg))), inner=inner or k.inner, elevation=k.elevation, lip=k.lip)
     return replace(c, markers=default_markers(c, first_marker))
 
 
@@ -196,7 +197,8 @@ def block_id(k: int) -> str:
 
 
 def objects_scene(config: int | None = None, n: int = 6, seed: int = 0, task: str = "empty_crate",
-                  stack: bool = False, sink_inner: tuple[float, float, float] | None = None) -> Scene:
+                  stack: bool = False, sink_inner: tuple[float, float, float] | None = None, *,
+                  source_pose: Pose | None = None, sink_pose: Pose | None = None) -> Scene:
     """The containers of a loop task in configuration ``config`` with ``n`` blocks (1-9) in the source.
 
     The blocks stand at random positions and yaws (seeded by ``seed``), apart from each other and
@@ -205,13 +207,15 @@ def objects_scene(config: int | None = None, n: int = 6, seed: int = 0, task: st
     sink's capacity is the number of its places (:mod:`executive.sink_places`), times
     :data:`~executive.sink_places.STACK_LEVELS` when ``stack``ing is allowed. ``sink_inner``
     replaces the loop task's sink size (e.g. the standard crate's, to fill it by stacking).
+    ``source_pose`` / ``sink_pose`` (x, y, yaw_deg) stand the containers elsewhere, as in
+    :func:`scene_for` (a study's random placements, :mod:`sim.loop_study`).
     """
     if task not in LOOPS:
         raise SceneError(f"unknown loop task {task!r}; loop tasks are {', '.join(LOOPS)}")
     if not 1 <= int(n) <= MAX_OBJECTS:
         raise SceneError(f"--objects must be 1-{MAX_OBJECTS}, got {n}")
     loop = LOOPS[task]
-    base = scene_for(loop.transfer, config)
+    base = scene_for(loop.transfer, config, source_pose, sink_pose)
     size = base.blocks[0].size
     fp = GraspFootprint(size[:2], PANDA.max_opening)
     source, sink = base.container(SOURCE), base.container(SINK)

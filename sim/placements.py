@@ -49,6 +49,7 @@ X_MIN = 0.30  # m: container centres in front of the robot, not beside it
 GAP = 0.03  # m: footprints (tabs included) at least this far apart
 ENTRY_MARGIN = 0.02  # m: the entry pose is where the taught segment comes within this of the container
 ARC_SEEDS = 16  # postures besides home a lid arc or pull-out is solved from (fixed draws within the limits)
+Inner = tuple[float, float, float]  # a container's inner size (m)
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,13 @@ class Placement:
     sink: Pose
 
 
-def draw(task: str, seed: int, index: int) -> Placement:
-    """Placement ``index`` of a study with ``seed``: uniform over the allowed region, rejection-sampled."""
+def draw(task: str, seed: int, index: int, inner: tuple[Inner | None, Inner | None] = (None, None)) -> Placement:
+    """Placement ``index`` of a study with ``seed``: uniform over the allowed region, rejection-sampled.
+
+    ``inner``: the source's and the sink's inner sizes where they are not their kind's standard
+    ones (None), e.g. a loop task's larger crates (:data:`sim.configurations.LOOPS`): the
+    footprints that must stand apart are theirs.
+    """
     rng = np.random.default_rng([seed, list(TASK_KINDS).index(task), index])
     src_kind, snk_kind = TASK_KINDS[task]
     while True:
@@ -69,7 +75,8 @@ def draw(task: str, seed: int, index: int) -> Placement:
         if src[1] > snk[1]:  # the source on the robot's right, as taught, so "turn" and "shift" mean the same
             src, snk = snk, src
         # A valid placement (on the table, within reach), footprints GAP apart.
-        if not placement_problems([container(SOURCE, src_kind, src, 0), container(SINK, snk_kind, snk, 2)], gap=GAP):
+        containers = [container(SOURCE, src_kind, src, 0, inner[0]), container(SINK, snk_kind, snk, 2, inner[1])]
+        if not placement_problems(containers, gap=GAP):
             return Placement(index, src, snk)
 
 
@@ -169,10 +176,14 @@ def grasp_turns(skill, scene: Scene) -> list[GraspTurn | None]:
     return [None] + [t for t in turns if t is not None]
 
 
-def reachable(task: str, placement: Placement, skill, planner: TrajectoryPlanner) -> Reach:
+def reachable(task: str, placement: Placement, skill, planner: TrajectoryPlanner, scene: Scene | None = None) -> Reach:
     """Whether the placement's entry and grasp poses and the motions its containers dictate are
-    reachable with clearance, at the taught grasp yaw or a symmetric alternative (see the module doc)."""
-    scene = scene_for(task, None, placement.source, placement.sink)
+    reachable with clearance, at the taught grasp yaw or a symmetric alternative (see the module doc).
+
+    ``scene``: the task kind's scene at the placement (default), or another with the taught block
+    where the kind has it, e.g. in a loop task's larger containers (:func:`sim.loop_study.reach_scene`).
+    """
+    scene = scene if scene is not None else scene_for(task, None, placement.source, placement.sink)
     lids = open_lids(scene, skill)
     obstacles = PlanningScene.from_scene(scene, lid_angles=lids)
     world = planner.collision.compile(obstacles, AllowedContacts(frozenset({(GRIPPER, BLOCK)})))
