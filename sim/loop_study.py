@@ -156,13 +156,22 @@ def run_job(job: LoopJob) -> LoopRow:
 
 def block_cause(o: dict) -> str:
     """Why a block is not in the sink, short enough to count: ``<status>: <step> <cause>`` for a block the
-    loop gave up on (the step of its last failed attempt), ``judge: <verdict>`` for one the loop moved but
-    physics did not find in the sink, ``not tried`` for one the loop ended before."""
+    loop gave up on (the step of its last failed attempt), ``not pickable: ...`` for one the next-object
+    choice never took (its fingers fit at no yaw, or its approach does not plan), ``judge: <verdict>`` for
+    one the loop moved but physics did not find in the sink, ``not tried`` for one the loop ended before."""
     if o["status"] == "moved":  # the judge's first verdict without its numbers and the block's id
         verdict = o["judged"].split(";", 1)[0].split("(", 1)[0].split(":", 1)[0].strip()
         return "judge: " + verdict.removeprefix(o["object"]).strip()
     if o["status"] == "waiting":
         return "not tried"
+    if o["status"] == "not pickable" and not o["failures"]:  # NextObject's verdict: the worst of its yaws'
+        r = o["reason"]
+        if "not reachable" not in r:
+            return "not pickable: the fingers fit at no yaw"
+        if "collision between" not in r:
+            return "not pickable: approach unreachable"
+        part = r.split("collision between ", 1)[1].split(" and ", 1)[1].split(" ", 1)[0]  # e.g. source/wall_left
+        return "not pickable: approach within clearance of " + ("a block" if part.startswith("block_") else part.split("_")[0])
     step = o["failures"][-1].split(": ")[1] if o["failures"] else ""
     return f"{o['status']}: {' '.join(x for x in (step, o['cause']) if x)}"
 
@@ -250,7 +259,7 @@ def summary(rows: list[LoopRow], untaught: dict[tuple[str, str], str], header: s
     lines += ["", "Runs with a block not moved or a contact refused:", ""]
     lines += [f"- {r.task} {r.style} (teacher seed {r.teacher_seed}), placement {r.placement}, layout {r.layout_seed}: "
               f"{r.moved}/{r.blocks}; {r.failures}" for r in short] or ["- none"]
-    unreachable = Counter((r.task, r.why.split(":", 1)[0]) for r in rows if not r.reachable)
+    unreachable = Counter((r.task, r.why.split(" (", 1)[0].split(":", 1)[0]) for r in rows if not r.reachable)
     lines += ["", "Placements classed unreachable (per style), by the pose that failed:", ""]
     lines += [f"- {task}: {why}: {k}" for (task, why), k in sorted(unreachable.items())] or ["- none"]
     return "\n".join(lines) + "\n"

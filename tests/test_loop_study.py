@@ -31,6 +31,15 @@ def test_a_cause_names_the_fate_and_the_step():
              "judged": "block_2 does not lie on the floor of sink (underside 41 mm above it: on another block?); ..."}
     assert loop_study.block_cause(moved) == "judge: does not lie on the floor of sink"
     assert loop_study.block_cause({"status": "waiting", "failures": [], "cause": "", "judged": ""}) == "not tried"
+    near_wall = {"status": "not pickable", "failures": [], "cause": "", "judged": "",
+                 "reason": "at 11 deg not reachable: approach: sample 191 of approach: collision between panda_leftfinger "
+                           "and source/wall_left ...; at -79 deg a finger would touch a wall"}
+    assert loop_study.block_cause(near_wall) == "not pickable: approach within clearance of source/wall"
+    under_lid = dict(near_wall, reason="at 28 deg not reachable: approach: sample 284 of approach: collision between "
+                                       "panda_hand and source/lid on the way ...; at -62 deg a finger would touch a wall")
+    assert loop_study.block_cause(under_lid) == "not pickable: approach within clearance of source/lid"
+    boxed_in = dict(near_wall, reason="at -5 deg a finger would touch a wall; at 85 deg a finger would touch block_5")
+    assert loop_study.block_cause(boxed_in) == "not pickable: the fingers fit at no yaw"
 
 
 def test_a_small_loop_study_runs_the_reachable_placement_and_counts_the_other(monkeypatch):
