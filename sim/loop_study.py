@@ -129,8 +129,8 @@ def _init_worker(skills: dict[tuple[str, str], dict]) -> None:
 
 def run_job(job: LoopJob) -> LoopRow:
     """Run one loop in a fresh sim and judge every block."""
-    from handloop.sim.configurations import BLOCK, LOOP_TASKS, SOURCE, objects_scene, scene_for
-    from handloop.sim.object_session import empty_source
+    from handloop.sim.configurations import LOOP_TASKS, objects_scene
+    from handloop.sim.object_session import empty_source, taught_block
     from handloop.skills.reproduce import LibraryProvider
     from handloop.skills.rules import Skill
     from handloop.skills.taught_object import taught_object
@@ -138,9 +138,8 @@ def run_job(job: LoopJob) -> LoopRow:
     transfer = LOOP_TASKS[job.task]
     learned = _SKILLS[(transfer, job.style)]
     skill = Skill.from_dict(learned["segmented"])
-    taught_scene = scene_for(transfer, 1)
-    block = taught_scene.block(BLOCK)
-    taught = taught_object(skill, block.T_container(taught_scene.container(SOURCE)), block.size)
+    _, T_source_block, size = taught_block(transfer)
+    taught = taught_object(skill, T_source_block, size)
     p = job.placement
     scene = objects_scene(None, job.objects, job.layout_seed, job.task, source_pose=p.source, sink_pose=p.sink)
     r = empty_source(scene, LibraryProvider(skills=[skill]), str(skill.key), taught, task=job.task, config=p.index,
