@@ -15,6 +15,16 @@ on the floor): the taught heights, and with them the clearances to floor and wal
 were. The container walls and the other objects are still the planner's obstacles, so a mapped
 segment that would touch them is refused, not run.
 
+Out of a container entered from the front (a shelf) the way out is the container's, not the
+object's: pickup's path runs in :func:`pull_out_frame`, the source frame moved along its opening
+to the object, while its start (the grasp, where approach left the hand) follows the object. The
+lip, the board and the floor are the same all along the opening, so moved along it the taught
+way out keeps its taught clearances to each; moved in depth or turned with the object it would
+not (a block 1 cm deeper takes the tilted hand about 7 mm nearer the board, one turned by 5 deg
+swings a corner of the 20 cm hand by 9 mm). The DMP's start adaptation joins the grasp to it,
+most of the way before the block is over the lip (docs/dmp.md: 95 % of a start offset is gone
+after 37 % of the segment).
+
 A block looks the same turned by its symmetry (90 degrees for a square footprint, 180 for an
 oblong one), so "the object's pose now" is any of those turns; :func:`grasp_yaws` lists them
 nearest the taught one first, and the next-object choice takes the first whose fingers fit.
@@ -28,11 +38,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from handloop.executive import geometry as g
+from handloop.executive.container_kinds import container_kind
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Frames
 
 PICK_STEPS = frozenset({"approach", "pickup"})
 PLACE_STEPS = frozenset({"move", "placedown", "leave"})
+PULL_OUT_STEPS = frozenset({"pickup"})  # out of a container entered from the front: the container's way out
 SQUARE_TOLERANCE = 0.001  # m: footprints whose sides differ by less are square (symmetric under 90 deg)
 
 
@@ -97,6 +109,14 @@ def pick_frame(T_world_source: np.ndarray, T_source_object_now: np.ndarray, taug
     return T_world_source @ planar(T_source_object_now) @ g.inverse(planar(taught.T_source_object))
 
 
+def pull_out_frame(T_world_source: np.ndarray, T_source_object_now: np.ndarray, taught: TaughtObject) -> np.ndarray:
+    """The frame pickup runs in out of a container entered from the front (along its x) for an object
+    lying at ``T_source_object_now``: the source frame moved across the opening (its y) by as much as
+    the object lies beside the taught one; depth, heights and direction of the way out stay as taught."""
+    dy = float(T_source_object_now[1, 3] - taught.T_source_object[1, 3])
+    return T_world_source @ g.planar(0.0, dy, 0.0)
+
+
 def place_frame(T_world_sink: np.ndarray, T_sink_place: np.ndarray, taught: TaughtObject) -> np.ndarray:
     """The frame the sink's rules run in for an object set down at ``T_sink_place``."""
     raised = g.planar(*g.planar_of(T_sink_place), float(T_sink_place[2, 3]))  # a stacked place is raised
@@ -145,7 +165,9 @@ def step_frames(ctx: Any, step: str, roles: Roles) -> Frames:
     if step in PICK_STEPS and roles.object in world.blocks:
         T_now = g.inverse(source) @ world.blocks[roles.object].T_world
         x, y, yaw = g.planar_of(T_now)
-        source = pick_frame(source, g.planar(x, y, equivalent_yaw(taught, yaw, a.yaw)), taught)
+        T_source_object = g.planar(x, y, equivalent_yaw(taught, yaw, a.yaw))
+        mapped = pull_out_frame if step in PULL_OUT_STEPS and _entered_from_front(world, roles.source) else pick_frame
+        source = mapped(source, T_source_object, taught)
     if step in PLACE_STEPS and a.T_sink_place is not None:
         sink = place_frame(sink, a.T_sink_place, taught)
     return Frames(source, sink)
@@ -155,6 +177,11 @@ def frames_repair(ctx: Any, step: str) -> str:
     """What the symmetric grasp turn changed for ``step`` ("" when it runs as taught), for its feedback."""
     turn = (getattr(ctx, "services", None) or {}).get(GRASP_TURN)
     return turn.note if turn is not None and step in PICK_STEPS | PLACE_STEPS else ""
+
+
+def _entered_from_front(world: Any, cid: str | None) -> bool:
+    c = world.containers.get(cid) if cid else None
+    return c is not None and container_kind(c.spec.kind).entry == "front"
 
 
 def _pose(world: Any, cid: str | None) -> np.ndarray:

@@ -8,7 +8,7 @@ drive it, all reading and writing one :class:`ObjectLoop` (the context's ``servi
 - ``NextObject`` chooses the next object o_j and writes it to its ``object`` port: of the objects
   in the source (not given up on), nearest the source's entry (the middle of its front edge)
   first, the first one the open fingers fit around (:mod:`executive.grasp_footprint`, at one of
-  its symmetric grasp yaws) and whose approach plans (reachable, collision-free). Its feedback
+  its symmetric grasp yaws) and whose approach and pickup plan (reachable, collision-free). Its feedback
   gives the choice and why the nearer ones were passed over. It fails when there is no next
   object: the source is empty, or none of the objects left can be picked (each is then given up
   on, with its reason).
@@ -225,7 +225,7 @@ def _entry_distance(world, source: str, obj: str) -> float:
 
 
 class NextObject(_LoopNode):
-    """Chooses the next object o_j in the source: not blocked, reachable, nearest the entry."""
+    """Chooses the next object o_j in the source: not blocked, its approach and pickup planned, nearest the entry."""
 
     def __init__(self, args: NodeArgs) -> None:
         super().__init__(args, "NextObject")
@@ -267,7 +267,8 @@ class NextObject(_LoopNode):
 
 def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[str | None, float]:
     """(None, grasp yaw) for the first of ``roles.object``'s symmetric grasp yaws whose fingers fit
-    in the source and whose approach plans from where the robot is, else (why not, 0)."""
+    in the source and whose pick plans from where the robot is (:func:`_pick_plans`: approach and
+    pickup), else (why not, 0)."""
     world = ctx.world
     source, obj = roles.source, roles.object
     c = world.containers[source]
@@ -283,21 +284,31 @@ def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[
         if blocked:
             reasons.append(f"at {np.degrees(yaw):.0f} deg {blocked}")
             continue
-        planned = _approach_plans(ctx, loop, roles, skill, yaw)
+        planned = _pick_plans(ctx, loop, roles, skill, yaw)
         if planned is None:
             return None, yaw
         reasons.append(f"at {np.degrees(yaw):.0f} deg not reachable: {planned}")
     return "; ".join(reasons), 0.0
 
 
-def _approach_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: float) -> str | None:
-    """None when the approach to ``roles.object`` at grasp yaw ``yaw`` plans from where the robot is, else why not."""
+def _pick_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: float) -> str | None:
+    """None when the pick of ``roles.object`` at grasp yaw ``yaw`` plans from where the robot is, else why not.
+
+    The pick is approach, then pickup from where approach ends (the object riding in the hand), as
+    the steps will plan them (:class:`executive.place_check.PlaceCheck`): an approach that plans
+    says nothing about the way out, which in a shelf passes the lip and the board with the object
+    held. A planner that cannot plan from a predicted state (a test double) is asked for the
+    approach alone.
+    """
     if ctx.planner is None or ctx.segments is None:
         return None
     obj = roles.object
     before = loop.assignments.get(obj)
     loop.assignments[obj] = Assignment(obj, yaw, before.T_sink_place if before is not None else None)
     try:
+        check = PlaceCheck(ctx, roles, skill)
+        if check.active:
+            return check.pick()
         frames = step_frames(ctx, "approach", roles)
         parts = ctx.segments.parts(skill, "approach", frames, ctx.world.robot.T_world_tcp)
         def plan():

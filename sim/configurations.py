@@ -254,7 +254,8 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
 
     A jittered grid, filled as a person fills a crate: ``n`` of the floor's :func:`slots` are
     drawn (seeded), and one block after another is set down at a random pose anywhere on the
-    floor (yaw within +-45 deg) that is apart from the blocks already there, where the open
+    floor (yaw within +-45 deg; in a shelf's row, +-5 deg and its outline 4 mm off the lip) that is
+    apart from the blocks already there, where the open
     fingers fit around it at its own yaw or turned by 90 deg, and that leaves every slot still to
     be filled usable (the block at the slot apart from it, the fingers at the slot clear of it).
     When :data:`SCENE_TRIES` draws find no such pose, the block stands at its own slot, which the
@@ -270,6 +271,7 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
     half = np.array(source.inner[:2]) / 2
     keep = np.hypot(*fp.size) / 2 + WALL_GAP  # any yaw of a block drawn this far in stays off the walls
     kind = container_kind(source.kind)
+    front = -np.inf  # how far forward (source x) a block's outline may reach
     if kind.entry == "above":  # anywhere, any yaw; the hand may come down turned by 90 deg
         lo, hi, max_yaw, hand_turns = -(half - keep), half - keep, np.pi / 4, (0.0, np.pi / 2)
     else:  # in the row across the front, turned a little; the hand comes in from the front
@@ -277,12 +279,18 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
         side = half[1] - max(keep, HAND_HALF_WIDTH + MARGIN)  # the hand's half width off the side walls
         lo, hi = np.array([row - ROW_JITTER, -side]), np.array([row + ROW_JITTER, side])
         max_yaw, hand_turns = ROW_YAW, (0.0,)
+        # The row's jitter reaches past the lip (a block 1 cm forward and turned 5 deg would stand
+        # 3.7 mm in it): a block keeps the walls' gap from it, and the settling slack, because it is
+        # lifted over it from where it stands (nearer than the planner's 3 mm it cannot be lifted).
+        front = -half[0] + WALL_GAP + SCENE_SLACK
     todo = [grid[int(i)] for i in rng.permutation(len(grid))[:n]]
     poses: list[tuple[float, float, float]] = []
     margin = MARGIN + SCENE_SLACK
 
     def usable(pose: tuple[float, float, float], later: list[Place]) -> bool:
         mine = fp.block(*pose)
+        if mine[:, 0].min() < front:
+            return False
         outlines = {str(k): fp.block(*p) for k, p in enumerate(poses)}
         if not all(g.convex_apart(mine, o, BLOCK_GAP) for o in outlines.values()):
             return False
