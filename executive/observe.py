@@ -11,8 +11,8 @@ Where the run also has an object perception service (``services["object_percepti
 located containers and on the table around them, and writes their poses into the world state.
 What it does not find is weighed against what the world knows:
 
-- a block hidden under one seen stacked on it (one block higher, over its last known pose) keeps
-  its last known pose;
+- a block hidden under one seen stacked on it (one block higher, over its last known pose), or
+  under the lid (not open) of the box the world knows it in, keeps its last known pose;
 - a block seen stacked on another must stand over a block the world knows there (the one below
   is hidden under it): a block seen one block high with nothing under it is rejected (a marker of
   another size seen on the floor looks exactly so);
@@ -147,8 +147,11 @@ class Observe(py_trees.behaviour.Behaviour):
                 self.notes.append(f"{e.id} lost (it slipped out of the hand, and {e.reason})")
             elif e.status == "not_seen" and (above := _under(world, e.id, world.blocks[e.id].T_world, seen, +1)) is not None:
                 self.notes.append(f"{e.id} hidden under {above}")
+            elif e.status == "not_seen" and (lid := _under_lid(world, e.id)) is not None:
+                self.notes.append(f"{e.id} hidden under the lid of {lid}")
             else:
-                problems.append(f"{e.id} {e.status.replace('_', ' ')}" + (f" ({e.reason})" if e.reason else ""))
+                problems.append(f"{e.id} {e.status.replace('_', ' ')}" + (f" ({e.reason})" if e.reason else "")
+                                + _out_of_view(world, e.id))
         for bid, T in seen.items():
             world.locate_block(bid, T)
         self.objects_located = None if problems else len(seen)
@@ -172,6 +175,20 @@ def _under(world, bid: str, T: np.ndarray, seen: Mapping[str, np.ndarray], up: i
         if np.hypot(*(U[:2, 3] - T[:2, 3])) < min(size[:2]) / 4 and abs(U[2, 3] - T[2, 3] - up * size[2]) < STACKED_Z:
             return other
     return None
+
+
+def _under_lid(world, bid: str) -> str | None:
+    """The container whose lid, not open, hides ``bid`` where the world last knew it, or None."""
+    return next((c.id for c in world.containers.values() if bid in c.contents and c.lid_angle is not None
+                 and not world.is_open(c.id)), None)
+
+
+def _out_of_view(world, bid: str) -> str:
+    """Why no picture from above can show ``bid`` where the world last knew it ("" when nothing says so)."""
+    c = next((c for c in world.containers.values() if bid in c.contents), None)
+    if c is not None and any(p.role == "board" for p in c.spec.parts()):
+        return f"; the camera above does not see into {c.id}: its board covers it"
+    return ""
 
 
 def observe_models() -> list[NodeModel]:

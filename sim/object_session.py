@@ -4,8 +4,9 @@ The sim's half around :func:`handloop.executive.task.run_task` for a loop tree
 (``trees/empty_crate.xml``, ``empty_box.xml``, ``empty_shelf.xml``): the scene with its blocks
 built in MuJoCo, the sim robot and clock, every block located from physics at every tick
 (``perception="truth"``) or, with ``perception="camera"``, the containers and the blocks located
-from rendered camera images at the start of every cycle (the tree's Observe; the blocks' poses
-measured against physics each time, :class:`ObjectErrors`), the object loop
+from rendered camera images at the start of every cycle and after every recovery (the tree's
+Observe: blocks in the containers and on the table; their poses measured against physics each
+time, :class:`ObjectErrors`), the object loop
 (:class:`executive.object_loop.ObjectLoop`) as the run's service, and afterwards the judge, block
 by block: a moved block must be at rest inside the sink, on its floor (never on another block,
 unless the loop stacked it there when asked: then upright and square on that block), and out of

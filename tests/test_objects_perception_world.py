@@ -1,7 +1,8 @@
 """What the world believes about blocks only a camera sees: the hand's own state says what it
 holds; a block that slips out unseen is lost (in no container, no obstacle) until a picture finds
-it; Observe keeps a block hidden under one stacked on it, rejects a block seen stacked on
-nothing, and reports a lost block it does not find instead of failing on it."""
+it; Observe keeps a block hidden under one stacked on it or under a closed lid, rejects a block
+seen stacked on nothing, says why it cannot see into a shelf, and reports a lost block it does
+not find instead of failing on it."""
 
 import numpy as np
 from py_trees.common import Status
@@ -18,8 +19,8 @@ from tests.test_observe import ObjectEstimate as Seen, ObjectLocator as Camera, 
 SOURCE, SINK = "crate_a", "crate_b"
 
 
-def _world() -> WorldState:
-    source = ContainerSpec(SOURCE, "crate", (0.5, -0.25, 0.0), capacity=4)
+def _world(kind: str = "crate") -> WorldState:
+    source = ContainerSpec(SOURCE, kind, (0.5, -0.25, 0.0), capacity=4)
     sink = ContainerSpec(SINK, "crate", (0.5, 0.25, 0.0), capacity=4)
     blocks = [BlockSpec("block_1", inside=SOURCE, offset=(-0.05, 0.0, 0.0)), BlockSpec("block_2", inside=SOURCE, offset=(0.05, 0.0, 0.0))]
     return WorldState(Scene([source, sink], blocks), q_of(HOME))
@@ -124,3 +125,20 @@ def test_a_block_seen_stacked_on_nothing_is_rejected():
                             Seen("block_2", "located", beside, container=SOURCE, level=1)])
     assert node.status == Status.FAILURE
     assert "block_2 rejected (seen 1 block high in crate_a, but no block is known under it" in node.feedback_message
+
+
+def test_a_block_under_a_closed_lid_keeps_its_pose_and_one_in_a_shelf_is_not_seen_with_the_reason():
+    box = _world("box")
+    node = _observe(box, [Seen("block_1", "not_seen", None, "its marker 40 is not seen"),
+                          Seen("block_2", "not_seen", None, "its marker 41 is not seen")])
+    assert node.status == Status.SUCCESS and "block_1 hidden under the lid of crate_a" in node.feedback_message
+    box.containers[SOURCE].lid_angle = np.radians(90)  # open: now it would be seen
+    node = _observe(box, [Seen("block_1", "not_seen", None, "its marker 40 is not seen"),
+                          Seen("block_2", "located", _at(box, "block_2"), container=SOURCE)])
+    assert node.status == Status.FAILURE and "block_1 not seen (its marker 40 is not seen)" in node.feedback_message
+    shelf = _world("shelf")
+    node = _observe(shelf, [Seen("block_1", "not_seen", None, "its marker 40 is not seen"),
+                            Seen("block_2", "not_seen", None, "its marker 41 is not seen")])
+    assert node.status == Status.FAILURE
+    assert "block_1 not seen (its marker 40 is not seen); the camera above does not see into crate_a: its board covers it" \
+        in node.feedback_message
