@@ -205,6 +205,7 @@ class WorldState:
         self.robot = RobotState(q, robot.max_opening, np.eye(4))
         self._contacts: dict[str, int] | None = None
         self._leaving: str | None = None  # a block that just left the hand, until the fingers open or close past it
+        self._grip = np.eye(4)  # T_tcp_block of an unseen held block, as it was when grasped
         self.fault: str | None = None  # why the last observation was refused, if it was
         self._derive()
 
@@ -241,7 +242,11 @@ class WorldState:
         if held is not None:
             held.lost = False
             if not held.observed:
-                held.T_world = self.robot.T_world_tcp.copy()  # an unseen held block is where the grip is
+                if held.id != was_holding:
+                    # Just grasped: it sits in the hand where it was last known, if that is between the fingers.
+                    T = g.inverse(r.T_world_tcp) @ held.T_world
+                    self._grip = T if float(np.linalg.norm(T[:3, 3])) < NEAR_TCP else np.eye(4)
+                held.T_world = r.T_world_tcp @ self._grip  # an unseen held block moves with the grip
         if was_holding is not None and r.holding != was_holding:
             self._leaving = was_holding
         self._left_hand()

@@ -23,5 +23,6 @@ def test_a_full_standard_crate_takes_a_fourth_block_on_top_seen_by_the_camera(cr
     on = [o for o in r.objects if o["on"]]
     assert len(on) == 1 and on[0]["judged"] == f"on {on[0]['on']}"
     assert r.moved == 4 and r.collisions == []
+    assert all(o["attempts"] == 1 and o["failures"] == [] for o in r.objects), r.objects  # let go where it was put
     assert r.ended.startswith("empty(source) holds")
     assert r.camera["position_mm"][1] < 0.5
