@@ -5,6 +5,9 @@ ground truth; this node is the only way they enter. It asks the perception servi
 :mod:`executive.perception`) to locate the containers, writes every located pose into the world
 state, and marks the rest as not located, so a step that reaches into them fails its start
 state (``located(crate_a)``) instead of driving into a wall at a stale pose.
+A box located before and not seen now while its lid is open (the opened lid stands over the
+marker tab behind it: the object loop observes every cycle with the lids open) keeps the pose
+the last picture gave it; the robot's own lid motions do not move a box.
 
 Where the run also has an object perception service (``services["object_perception"]``,
 :class:`executive.perception.objects.ObjectLocator`), the node then locates every object in the
@@ -89,9 +92,15 @@ class Observe(py_trees.behaviour.Behaviour):
             return Status.SUCCESS
         estimates = {e.id: e for e in locator.locate()}
         world = self.ctx.world
-        problems = []
+        problems, kept = [], []
         for cid in self._wanted():
             e = estimates.get(cid)
+            if e is not None and e.status == "not_seen" and world.containers[cid].located and world.is_open(cid) \
+                    and world.containers[cid].lid_angle is not None:
+                # Opened by the robot since the last picture, the lid stands over the marker tab behind the box;
+                # nothing here moves a box, so it stands where the picture before the opening found it.
+                kept.append(f"{cid} kept where the last picture located it (not seen with its lid open: {e.reason})")
+                continue
             if e is None or e.status != "located" or e.pose is None:
                 world.set_located(cid, False)
                 problems.append(f"{cid} {e.status.replace('_', ' ') if e else 'not seen'}" + (f" ({e.reason})" if e and e.reason else ""))
@@ -102,6 +111,7 @@ class Observe(py_trees.behaviour.Behaviour):
                 continue
             world.containers[cid].T_world = g.planar(*e.pose)
             world.set_located(cid, True)
+        self.notes = []
         if not problems:
             problems = self._objects()
         world.update_derived()
@@ -116,7 +126,7 @@ class Observe(py_trees.behaviour.Behaviour):
             f"{cid} at ({world.containers[cid].T_world[0, 3]:.3f}, {world.containers[cid].T_world[1, 3]:.3f}, "
             f"{np.degrees(g.planar_of(world.containers[cid].T_world)[2]):.1f} deg)" for cid in self._wanted()) + (
             f"; {self.objects_located} objects located" if self.objects_located is not None else "") + (
-            "; " + "; ".join(self.notes) if self.notes else "")
+            "; " + "; ".join(kept + self.notes) if kept or self.notes else "")
         return Status.SUCCESS
 
     def _objects(self) -> list[str]:

@@ -142,3 +142,24 @@ def test_a_block_under_a_closed_lid_keeps_its_pose_and_one_in_a_shelf_is_not_see
     assert node.status == Status.FAILURE
     assert "block_1 not seen (its marker 40 is not seen); the camera above does not see into crate_a: its board covers it" \
         in node.feedback_message
+
+
+def test_an_open_box_not_seen_keeps_the_pose_the_picture_before_its_opening_gave_it():
+    from tests.test_observe import Estimate, Locator
+
+    box = _world("box")
+    before = box.containers[SOURCE].T_world.copy()
+    box.containers[SOURCE].lid_angle = box.containers[SINK].lid_angle = np.radians(103)
+    cell = Cell()
+    cell.ctx.world = box
+    cell.ctx.services["perception"] = Locator([Estimate(SOURCE, "not_seen", None, "none of its markers (0, 1) seen"),
+                                               Estimate(SINK, "located", (0.5, 0.25, 0.0))])
+    node = Observe(cell.args("observe", source=SOURCE, sink=SINK))
+    node.tick_once()
+    assert node.status == Status.SUCCESS and box.containers[SOURCE].located
+    assert "crate_a kept where the last picture located it (not seen with its lid open" in node.feedback_message
+    assert np.allclose(box.containers[SOURCE].T_world, before)
+    box.containers[SOURCE].lid_angle = 0.0  # closed: not seen is not seen
+    node = Observe(cell.args("observe", source=SOURCE, sink=SINK))
+    node.tick_once()
+    assert node.status == Status.FAILURE and "crate_a not seen" in node.feedback_message
