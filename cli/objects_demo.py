@@ -66,7 +66,9 @@ def row(r) -> str:
     moved = sum(o["status"] == "moved" for o in r.objects)
     per = r.duration_s / r.moved if r.moved else float("nan")
     failures = [f for f in map(fate, r.objects) if f]
-    why = "; ".join(failures + r.reasons[:1]) or (r.ended or "")
+    # An object still waiting was never tried: the loop ended first, and why is what explains it.
+    ended = [f"loop ended: {r.ended}"] if r.ended and any(o["status"] == "waiting" for o in r.objects) else []
+    why = "; ".join(failures + r.reasons[:1] + ended) or (r.ended or "")
     return (f"{r.config:>3}  {moved:>2}/{n:<2}  {r.moved:>2}/{n:<2}  {r.duration_s:5.1f}  {per:8.1f}  "
             f"{3600.0 / per if r.moved else 0.0:7.0f}  {why}")
 

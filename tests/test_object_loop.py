@@ -406,6 +406,22 @@ def test_the_demo_table_names_what_became_of_each_object_that_did_not_go_straigh
     assert objects[1]["reason"].startswith("move: end state R(block_2) does not hold")
 
 
+def test_the_demo_table_says_why_an_object_left_waiting_was_never_tried():
+    from types import SimpleNamespace
+
+    from handloop.cli.objects_demo import row
+
+    moved = {"object": "block_1", "status": "moved", "placed": True, "failures": [], "attempts": 1}
+    waiting = {"object": "block_2", "status": "waiting", "placed": False, "failures": [], "attempts": 0,
+               "reason": "", "judged": "block_2 is not inside sink"}
+    full = "full(sink) holds: no free place of 1 (0 by block_1)"
+    r = SimpleNamespace(config=1, objects=[moved, waiting], duration_s=20.0, moved=1, reasons=[], ended=full)
+    line = row(r)
+    assert "block_2: waiting" in line and line.endswith(f"loop ended: {full}")
+    r.objects = [moved]
+    assert row(r).endswith(full) and "loop ended" not in row(r)  # nothing waiting: the reason alone, as before
+
+
 def test_frames_map_the_taught_grasp_to_the_chosen_object_and_place():
     cell = LoopCell({"block_1": (0.05, -0.03, 0.4)})
     world = WorldState(cell.scene, cell.robot.q)
