@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"loop tasks: blocks in the source, 1-{MAX_OBJECTS} (default 6, or as many as the source "
                              "holds when fewer: a box 3, the shelf 3), placed by --layout-seed")
     parser.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=options.seed, default=0,
                         help="seed of the teacher's human timing and tremor (and of a 'random' --style; default 0)")
     parser.add_argument("--style", default="scripted", choices=[*STYLES, "random"],
                         help="the teacher's style (docs/teacher.md); 'random' draws every parameter with --seed "

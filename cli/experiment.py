@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     count.add_argument("--reachable", type=int, default=None, metavar="R",
                        help="draw placements until R per task kind are classed reachable (at most "
                             f"{DRAWS_PER_REACHABLE} x R draws; the summary says when that bound stops it)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the placements and the teachers (default 0)")
+    s.add_argument("--seed", type=options.seed, default=0, help="seed of the placements and the teachers (default 0)")
     s.add_argument("--styles", nargs="+", default=["scripted"], metavar="STYLE",
                    help=f"teacher styles to demonstrate with ({', '.join(STYLE_NAMES)}; default: scripted)")
     s.add_argument("--spread-styles", action="store_true",
@@ -85,7 +85,7 @@ def _series_arguments(parser: argparse.ArgumentParser, methods: tuple[str, ...],
     parser.add_argument("--camera", default="clean", choices=CAMERAS,
                         help="with --perception camera: clean renders (default) or a realistic camera's noise, blur, "
                              "exposure, JPEG, residual distortion and calibration error (docs/perception.md)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the teacher (default 0)")
+    parser.add_argument("--seed", type=options.seed, default=0, help="seed of the teacher (default 0)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1); results do not depend on it")
     parser.add_argument("--out", default=default_out, metavar="DIR",
                         help=f"folder for runs.csv, summary.md and the plot (default ./{default_out})")

@@ -14,6 +14,7 @@ import argparse
 import time
 from pathlib import Path
 
+from handloop.cli import options
 from handloop.cli.errors import UsageError
 from handloop.sim.configurations import LOOPS, MAX_OBJECTS
 from handloop.sim.styles import STYLES
@@ -26,12 +27,12 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
     """The options of ``handloop experiment loops``."""
     s.add_argument("--task", default="empty_crate", choices=(*LOOPS, "all"), help="loop task, or 'all' three (default empty_crate)")
     s.add_argument("--n", type=int, default=DEFAULT_N, help=f"random placements drawn per loop task (default {DEFAULT_N})")
-    s.add_argument("--seed", type=int, default=0, help="seed of the placements and the teachers (default 0)")
+    s.add_argument("--seed", type=options.seed, default=0, help="seed of the placements and the teachers (default 0)")
     s.add_argument("--styles", nargs="+", default=["scripted"], metavar="STYLE",
                    help=f"teacher styles to demonstrate with ({', '.join(STYLE_NAMES)}; default: scripted)")
     s.add_argument("--layouts", type=int, default=1, metavar="K",
                    help="block layouts per placement and style: layout seeds L, L+1, ..., L+K-1 (default 1)")
-    s.add_argument("--layout-seed", type=int, default=None, metavar="L", help="the first layout seed (default: --seed)")
+    s.add_argument("--layout-seed", type=options.seed, default=None, metavar="L", help="the first layout seed (default: --seed)")
     s.add_argument("--spread-styles", action="store_true",
                    help="one run per placement: placement i from style i mod (number of styles), layout seed L + i")
     s.add_argument("--objects", type=int, default=None, metavar="N",

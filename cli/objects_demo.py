@@ -15,7 +15,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from handloop.cli import reproduction
+from handloop.cli import options, reproduction
 from handloop.cli.reproduction import say
 
 STANDARD_SINK = (0.20, 0.16, 0.06)  # the standard crate: 3 places side by side
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stack", default="never", choices=("never", "when_full", "always"),
                         help="loop tasks: set blocks on top of those in the sink (two high): never (default), "
                              "when_full (once no floor place is free), always (on top first)")
-    parser.add_argument("--layout-seed", type=int, default=None, metavar="S",
+    parser.add_argument("--layout-seed", type=options.seed, default=None, metavar="S",
                         help="loop tasks: seed of the blocks' layout in the source, apart from the teacher's "
                              "(default: --seed)")
     parser.add_argument("--small-sink", action="store_true",

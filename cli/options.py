@@ -8,6 +8,17 @@ from pathlib import Path
 from handloop.cli.errors import CommandError
 
 
+def seed(text: str) -> int:
+    """An argparse type for seeds: a whole number >= 0 (numpy's generators take no other)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {value}")
+    return value
+
+
 def library(parser: argparse.ArgumentParser) -> None:
     """``--library DB``: which skill library file to use."""
     from handloop.skills.library import default_library_path
@@ -81,7 +92,7 @@ def loop_scene(parser: argparse.ArgumentParser) -> None:
     """``--objects`` and ``--layout-seed``: the blocks of a loop task's scene. The sim serving it
     and the executive driving it must agree (``sim serve`` and ``serve`` take the same)."""
     parser.add_argument("--objects", type=int, metavar="N", help="loop tasks (empty_crate, ...): blocks in the source (1-9, default 3)")
-    parser.add_argument("--layout-seed", type=int, default=0, metavar="S", help="loop tasks: the seed of the blocks' poses (default 0)")
+    parser.add_argument("--layout-seed", type=seed, default=0, metavar="S", help="loop tasks: the seed of the blocks' poses (default 0)")
 
 
 def loop_scene_of(task: str, config: int | None, args: argparse.Namespace):

@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=int, default=1, choices=sorted(CONFIGURATIONS),
                         help="where source and sink stand (default 1, the teaching configuration)")
     parser.add_argument("--out", metavar="DEMO", help="demonstration file to write (.json or .json.gz; needed in-process)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the teacher's human timing and tremor (default 0)")
+    parser.add_argument("--seed", type=options.seed, default=0, help="seed of the teacher's human timing and tremor (default 0)")
     parser.add_argument("--style", default="scripted", choices=[*STYLES, "random"],
                         help="the teacher's style (docs/teacher.md); 'random' draws every parameter with the seed "
                              "(default scripted)")
