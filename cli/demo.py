@@ -16,7 +16,6 @@ from handloop.cli import objects_demo, options, reproduction
 from handloop.cli.errors import UsageError
 from handloop.cli.reproduction import HEADER, row, say
 from handloop.sim.configurations import CONFIGURATIONS, LOOP_TASKS, MAX_OBJECTS, TASKS
-from handloop.sim.styles import STYLES
 
 NAME = "demo"
 HELP = "teach, learn and reproduce a task in the sim (the main job)"
@@ -32,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
     parser.add_argument("--seed", type=options.seed, default=0,
                         help="seed of the teacher's human timing and tremor (and of a 'random' --style; default 0)")
-    parser.add_argument("--style", default="scripted", choices=[*STYLES, "random"],
+    parser.add_argument("--style", default="scripted", choices=options.STYLE_NAMES,
                         help="the teacher's style (docs/teacher.md); 'random' draws every parameter with --seed "
                              "(default scripted)")
     reproduction.add_arguments(parser)

@@ -25,10 +25,8 @@ from handloop.cli import loop_study, options
 from handloop.cli.errors import CommandError, UsageError
 from handloop.sim.configurations import CONFIGURATIONS, TASKS
 from handloop.sim.series import SERIES1_METHODS, SERIES2_METHODS, grid
-from handloop.sim.styles import STYLES
 from handloop.sim.study import DRAWS_PER_REACHABLE, METHODS
 
-STYLE_NAMES = (*STYLES, "random")
 DEFAULT_N = 20
 
 NAME = "experiment"
@@ -46,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             f"{DRAWS_PER_REACHABLE} x R draws; the summary says when that bound stops it)")
     s.add_argument("--seed", type=options.seed, default=0, help="seed of the placements and the teachers (default 0)")
     s.add_argument("--styles", nargs="+", default=["scripted"], metavar="STYLE",
-                   help=f"teacher styles to demonstrate with ({', '.join(STYLE_NAMES)}; default: scripted)")
+                   help=f"teacher styles to demonstrate with ({', '.join(options.STYLE_NAMES)}; default: scripted)")
     s.add_argument("--spread-styles", action="store_true",
                    help="placement i is reproduced from style i mod (number of styles) only, not from every style")
     s.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS,
@@ -116,9 +114,7 @@ def run(args: argparse.Namespace) -> int:
     n = None if args.reachable is not None else DEFAULT_N if args.n is None else args.n
     if n is not None and n < 1:
         raise UsageError(f"--n must be at least 1, got {n}")
-    unknown = [s for s in args.styles if s not in STYLE_NAMES]
-    if unknown:
-        raise UsageError(f"--styles: no teacher style {unknown[0]!r} (styles: {', '.join(STYLE_NAMES)})")
+    options.check_styles(args.styles)
     styles = list(dict.fromkeys(args.styles))
     if args.ray is not None:
         from handloop.sim.parallel import ray_module

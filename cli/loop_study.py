@@ -17,9 +17,7 @@ from pathlib import Path
 from handloop.cli import options
 from handloop.cli.errors import UsageError
 from handloop.sim.configurations import LOOPS, MAX_OBJECTS
-from handloop.sim.styles import STYLES
 
-STYLE_NAMES = (*STYLES, "random")
 DEFAULT_N = 10
 
 
@@ -29,7 +27,7 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--n", type=int, default=DEFAULT_N, help=f"random placements drawn per loop task (default {DEFAULT_N})")
     s.add_argument("--seed", type=options.seed, default=0, help="seed of the placements and the teachers (default 0)")
     s.add_argument("--styles", nargs="+", default=["scripted"], metavar="STYLE",
-                   help=f"teacher styles to demonstrate with ({', '.join(STYLE_NAMES)}; default: scripted)")
+                   help=f"teacher styles to demonstrate with ({', '.join(options.STYLE_NAMES)}; default: scripted)")
     s.add_argument("--layouts", type=int, default=1, metavar="K",
                    help="block layouts per placement and style: layout seeds L, L+1, ..., L+K-1 (default 1)")
     s.add_argument("--layout-seed", type=options.seed, default=None, metavar="L", help="the first layout seed (default: --seed)")
@@ -52,9 +50,7 @@ def check(args: argparse.Namespace) -> None:
         raise UsageError("--spread-styles gives each placement its own layout (L + i); --layouts goes without it")
     if args.objects is not None and not 1 <= args.objects <= MAX_OBJECTS:
         raise UsageError(f"--objects must be 1-{MAX_OBJECTS}, got {args.objects}")
-    unknown = [s for s in args.styles if s not in STYLE_NAMES]
-    if unknown:
-        raise UsageError(f"--styles: no teacher style {unknown[0]!r} (styles: {', '.join(STYLE_NAMES)})")
+    options.check_styles(args.styles)
 
 
 def run(args: argparse.Namespace, out: Path) -> int:

@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from handloop.cli.errors import CommandError
+from handloop.cli.errors import CommandError, UsageError
+from handloop.sim.styles import STYLES
+
+STYLE_NAMES = (*STYLES, "random")
+"""Every teacher style a ``--styles`` option takes (:mod:`sim.styles`)."""
 
 
 def seed(text: str) -> int:
@@ -17,6 +21,13 @@ def seed(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {value}")
     return value
+
+
+def check_styles(styles: list[str]) -> None:
+    """Refuse a ``--styles`` list naming a teacher style there is not."""
+    unknown = [s for s in styles if s not in STYLE_NAMES]
+    if unknown:
+        raise UsageError(f"--styles: no teacher style {unknown[0]!r} (styles: {', '.join(STYLE_NAMES)})")
 
 
 def library(parser: argparse.ArgumentParser) -> None:

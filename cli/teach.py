@@ -27,7 +27,6 @@ from handloop.cli.errors import CommandError, UsageError
 from handloop.cli.reproduction import say
 from handloop.cli.sim import zenoh_options
 from handloop.sim.configurations import CONFIGURATIONS, TASKS
-from handloop.sim.styles import STYLES
 
 NAME = "teach"
 HELP = "record a demonstration with the scripted teacher (in-process, or over zenoh)"
@@ -47,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="where source and sink stand (default 1, the teaching configuration)")
     parser.add_argument("--out", metavar="DEMO", help="demonstration file to write (.json or .json.gz; needed in-process)")
     parser.add_argument("--seed", type=options.seed, default=0, help="seed of the teacher's human timing and tremor (default 0)")
-    parser.add_argument("--style", default="scripted", choices=[*STYLES, "random"],
+    parser.add_argument("--style", default="scripted", choices=options.STYLE_NAMES,
                         help="the teacher's style (docs/teacher.md); 'random' draws every parameter with the seed "
                              "(default scripted)")
     parser.add_argument("--robot", metavar="NAME", help="teach robot NAME over zenoh (with --publish or --record)")

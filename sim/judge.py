@@ -59,6 +59,10 @@ class Collision:
     t_end: float
     force: float
 
+    def describe(self) -> str:
+        """The contact as a verdict's reason."""
+        return f"collision {self.a} - {self.b} during {self.step or 'no step'} at t={self.t_start:.3f} s ({self.force:.1f} N)"
+
 
 @dataclass
 class Verdict:
@@ -172,7 +176,7 @@ def judge(
         reasons.append(f"gripper not empty: {', '.join(fingers)} still touch {block}")
     found = collisions(log, scene, step_of_time, source, sink)
     for c in found:
-        reasons.append(f"collision {c.a} - {c.b} during {c.step or 'no step'} at t={c.t_start:.3f} s ({c.force:.1f} N)")
+        reasons.append(c.describe())
     open_lids = []
     for cid in TASK_CLOSES_LIDS.get(task, ()):
         angle = obs.lid_angles.get(cid)

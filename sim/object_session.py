@@ -244,8 +244,7 @@ def empty_source(
         moved += not why
         objects.append(result)
     fields = {f.name: getattr(ran, f.name) for f in dataclasses.fields(TaskReport)}
-    reasons = list(ran.reasons) + [f"collision {c.a} - {c.b} during {c.step or 'no step'} at t={c.t_start:.3f} s ({c.force:.1f} N)"
-                                   for c in found]
+    reasons = list(ran.reasons) + [c.describe() for c in found]
     fields |= {"task": task, "success": ran.success and moved == len(scene.blocks) and not found,
                "reasons": reasons, "wall_s": round(time.perf_counter() - wall0, 2)}
     return LoopReport(**fields, config=config, objects=objects, moved=moved, ended=loop.ended,

@@ -167,7 +167,7 @@ class SimServer:
         not allow (a block standing in a container is no collision); no one block's pose."""
         judged, found = judge_blocks(self.sim, self.scene, self.task, spans)
         reasons = list(dict.fromkeys(r for why in judged.values() for r in why))  # (a box's open lid: once, not per block)
-        reasons += [f"collision {c.a} - {c.b} during {c.step or 'no step'} at t={c.t_start:.3f} s ({c.force:.1f} N)" for c in found]
+        reasons += [c.describe() for c in found]
         return m.Verdict(version=m.VERSION, task=self.task, success=not reasons, reasons=[r[:2000] for r in reasons][:100],
                          collisions=_collisions(found), stamp=self.sim.time)
 
