@@ -39,6 +39,7 @@ import numpy as np
 
 from handloop.executive import geometry as g
 from handloop.executive.container_kinds import container_kind
+from handloop.executive.grasp_slide import offset_in_object, slid
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Frames
 
@@ -125,11 +126,13 @@ def place_frame(T_world_sink: np.ndarray, T_sink_place: np.ndarray, taught: Taug
 
 @dataclass
 class Assignment:
-    """What the loop chose for one object: its grasp yaw in the source frame and its place."""
+    """What the loop chose for one object: its grasp yaw in the source frame, its place, and where
+    along the pads the hand holds it (``slide``, m along the hand's x: :mod:`executive.grasp_slide`)."""
 
     object: str
     yaw: float
     T_sink_place: np.ndarray | None = None
+    slide: float = 0.0
 
 
 class ObjectTargets(Protocol):
@@ -168,8 +171,12 @@ def step_frames(ctx: Any, step: str, roles: Roles) -> Frames:
         T_source_object = g.planar(x, y, equivalent_yaw(taught, yaw, a.yaw))
         mapped = pull_out_frame if step in PULL_OUT_STEPS and _entered_from_front(world, roles.source) else pick_frame
         source = mapped(source, T_source_object, taught)
+        if a.slide and mapped is pick_frame:
+            source = slid(source, planar(taught.T_source_object), offset_in_object(taught.grasp_yaw, a.slide))
     if step in PLACE_STEPS and a.T_sink_place is not None:
         sink = place_frame(sink, a.T_sink_place, taught)
+        if a.slide:  # held slid, let go slid: the object lands at its place
+            sink = slid(sink, planar(taught.T_sink_object), offset_in_object(taught.grasp_yaw, a.slide))
     return Frames(source, sink)
 
 

@@ -41,6 +41,7 @@ from handloop.executive import causes
 from handloop.executive import geometry as g
 from handloop.executive.context import Context
 from handloop.executive.grasp_footprint import GraspFootprint, grasp_blocked
+from handloop.executive.grasp_slide import slides
 from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, grasp_yaws, step_frames
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.rules import Roles
@@ -245,16 +246,17 @@ class NextObject(_LoopNode):
         candidates = sorted(world.containers[source].contents - given_up, key=lambda o: _entry_distance(world, source, o))
         passed: list[str] = []
         for obj in candidates:
-            why, yaw = pickable(self.ctx, loop, Roles(source, sink, obj), self._port("skill"))
+            why, yaw, slide = pickable(self.ctx, loop, Roles(source, sink, obj), self._port("skill"))
             if why is None:
-                loop.assignments[obj] = Assignment(obj, yaw)
+                loop.assignments[obj] = Assignment(obj, yaw, slide=slide)
                 loop.current = obj
                 r = loop.result(obj)
                 r.status, r.t_chosen = "moving", r.t_chosen if r.t_chosen is not None else self.ctx.clock.now()
                 self.ports["object"].set(obj)
                 note = f"; passed over {'; '.join(passed)}" if passed else ""
                 self.feedback_message = (f"{self.name}: {obj}, nearest the entry of the {len(candidates)} left in {source} "
-                                         f"that can be picked (grasp yaw {np.degrees(yaw):.0f} deg){note}")
+                                         f"that can be picked (grasp yaw {np.degrees(yaw):.0f} deg"
+                                         + (f", held {slide * 1e3:+.0f} mm along the pads" if slide else "") + f"){note}")
                 return Status.SUCCESS
             passed.append(f"{obj}: {why}")
         for item in passed:
@@ -265,10 +267,11 @@ class NextObject(_LoopNode):
         return self._fail(loop.ended)
 
 
-def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[str | None, float]:
-    """(None, grasp yaw) for the first of ``roles.object``'s symmetric grasp yaws whose fingers fit
-    in the source and whose pick plans from where the robot is (:func:`_pick_plans`: approach and
-    pickup), else (why not, 0)."""
+def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[str | None, float, float]:
+    """(None, grasp yaw, slide) for the first of ``roles.object``'s symmetric grasp yaws whose fingers
+    fit in the source and whose pick plans from where the robot is (:func:`_pick_plans`: approach and
+    pickup), held as taught or, in a top-entry source where that does not plan, slid along the
+    pads (:mod:`executive.grasp_slide`); else (why not, 0, 0)."""
     world = ctx.world
     source, obj = roles.source, roles.object
     c = world.containers[source]
@@ -280,19 +283,26 @@ def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[
     reasons = []
     for yaw in grasp_yaws(loop.taught, yaw_now):
         hand = yaw + loop.taught.grasp_yaw
-        blocked = grasp_blocked(fp, (x, y, hand), floor_half, others)
-        if blocked:
-            reasons.append(f"at {np.degrees(yaw):.0f} deg {blocked}")
-            continue
-        planned = _pick_plans(ctx, loop, roles, skill, yaw)
-        if planned is None:
-            return None, yaw
-        reasons.append(f"at {np.degrees(yaw):.0f} deg not reachable: {planned}")
-    return "; ".join(reasons), 0.0
+        # Held off its pads' centre (executive.grasp_slide) only where the centred grasp does not plan.
+        for slide in slides(loop.taught.size, loop.taught.grasp_yaw) if c.spec.kind_entry.entry == "above" else (0.0,):
+            at = f"at {np.degrees(yaw):.0f} deg" + (f", slid {slide * 1e3:+.0f} mm" if slide else "")
+            dx, dy = slide * np.cos(hand), slide * np.sin(hand)
+            blocked = grasp_blocked(fp, (x + dx, y + dy, hand), floor_half, others)
+            if blocked:
+                reasons.append(f"{at} {blocked}")
+                if not slide:
+                    break  # the fingers do not fit around it as taught: it is not held slid either
+                continue
+            planned = _pick_plans(ctx, loop, roles, skill, yaw, slide)
+            if planned is None:
+                return None, yaw, slide
+            reasons.append(f"{at} not reachable: {planned}")
+    return "; ".join(reasons), 0.0, 0.0
 
 
-def _pick_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: float) -> str | None:
-    """None when the pick of ``roles.object`` at grasp yaw ``yaw`` plans from where the robot is, else why not.
+def _pick_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: float, slide: float = 0.0) -> str | None:
+    """None when the pick of ``roles.object`` at grasp yaw ``yaw``, held ``slide`` along the pads,
+    plans from where the robot is, else why not.
 
     The pick is approach, then pickup from where approach ends (the object riding in the hand), as
     the steps will plan them (:class:`executive.place_check.PlaceCheck`): an approach that plans
@@ -304,7 +314,7 @@ def _pick_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: f
         return None
     obj = roles.object
     before = loop.assignments.get(obj)
-    loop.assignments[obj] = Assignment(obj, yaw, before.T_sink_place if before is not None else None)
+    loop.assignments[obj] = Assignment(obj, yaw, before.T_sink_place if before is not None else None, slide)
     try:
         check = PlaceCheck(ctx, roles, skill)
         if check.active:

@@ -155,9 +155,9 @@ class ObjectGone(LoopNode):
         r.failures.append(f"attempt {r.attempts}: {failure}")
         r.lies = where = lies(world, obj)
         if where == source:
-            why, yaw = pickable(ctx, loop, Roles(source, sink, obj), self._port("skill"))
+            why, yaw, slide = pickable(ctx, loop, Roles(source, sink, obj), self._port("skill"))
             if why is None:
-                loop.assignments[obj].yaw = yaw
+                loop.assignments[obj].yaw, loop.assignments[obj].slide = yaw, slide
                 r.recovery.append(f"still in {source}: its grasp chosen again where it lies now ({np.degrees(yaw):.0f} deg)")
                 self.feedback_message = f"{self.name}: {obj} lies in {source} again; retried from there"
                 return Status.FAILURE
