@@ -77,10 +77,9 @@ class Feasibility:
 
 def tree_steps(root) -> list[str]:
     """The steps of a built tree's step nodes, in the order a first pass ticks them."""
-    from handloop.executive.steps import StepNode
+    from handloop.executive.steps import step_nodes
 
-    # py_trees yields parents after their children, but leaves keep their left-to-right order.
-    return [n.step for n in root.iterate() if isinstance(n, StepNode)]
+    return [n.step for n in step_nodes(root)]
 
 
 def check_tree(root, ctx, inputs) -> Feasibility | None:

@@ -43,7 +43,7 @@ from handloop.executive.context import StepRecord
 from handloop.executive.object_loop import LoopNode, ObjectLoop, ObjectResult, attempts, lies, pickable
 from handloop.executive.registry import NodeModel
 from handloop.executive.rules import RECOVERY_RULES, Roles
-from handloop.executive.segment import CartesianPath, Frames, GripperAction, Part
+from handloop.executive.segment import Frames, GripperAction, Part
 from handloop.executive.steps import StepNode, role_ports, step_model
 from handloop.executive.object_frames import OBJECTS
 from handloop.executive.trail import TRANSFER, OffTrail, first_before, nearest, retrace, samples
@@ -51,23 +51,22 @@ from handloop.executive.world import INSIDE_MARGIN
 
 CLEAR = 0.03  # m: a retreat ends where the TCP is this far outside every container's inner space
 OPEN_TOL = 0.005  # m: fingers opened at least this close to the taught width need no opening
-AHEAD_TOL = 1e-6  # a TCP pose this close to the observed one is where the robot is (not a prediction)
 AT_PLACE = 0.02  # m: an object that ends up this close to its place in the sink was set down there
 
 
 class _Recovery(StepNode):
     """A recovery rule: its parts are the failed transfer's way retraced (``_way``), not a learned
-    segment; planned, sent and checked as any step. What it did goes into the object's result."""
+    segment; planned, sent and checked as any step. What it did goes into the object's result.
+
+    A recovery runs only after a failure and retraces the trail recorded until then, from where
+    the robot is: it is never planned ahead from a predicted state."""
+
+    plans_ahead = False
 
     def _parts(self, skill: str, frames: Frames, tcp: np.ndarray) -> tuple[str, Any]:
         loop = self.ctx.services.get(OBJECTS)
         if not isinstance(loop, ObjectLoop):
             return "fail", "no object loop in this run: there is no way back to retrace"
-        # Planning ahead (executive.plan_ahead) asks the step after leave, in the tree's first pass
-        # this one, for its plan from leave's predicted end: a recovery runs only after a failure,
-        # from where the robot then is, so it is not planned ahead (the worker stays free).
-        if float(np.abs(tcp - self.ctx.world.robot.T_world_tcp).max()) > AHEAD_TOL:
-            return "fail", "a recovery is planned from where the robot is, not ahead"
         try:
             parts, self._note = self._way(loop, tcp)
         except OffTrail as e:

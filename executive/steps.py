@@ -45,6 +45,8 @@ class StepNode(py_trees.behaviour.Behaviour):
     """
 
     rule: ClassVar[Rule]
+    plans_ahead: ClassVar[bool] = True
+    """Whether the step may be planned from the previous step's predicted end (executive.plan_ahead)."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -243,6 +245,8 @@ class StepNode(py_trees.behaviour.Behaviour):
         legs = getattr(plan, "legs", None) or []
         last = self.ctx.blending.chain(self)[len(legs) - 2] if len(legs) > 1 else self
         nxt = ahead.successor(last) if ahead is not None and worker is not None else None
+        if nxt is not None and not nxt.plans_ahead:
+            return
         q, scene = getattr(plan, "q_end", None), getattr(plan, "scene", None)
         if nxt is None or q is None or scene is None:
             return
@@ -409,9 +413,16 @@ class StepNode(py_trees.behaviour.Behaviour):
 
 
 def step_nodes(root: py_trees.behaviour.Behaviour) -> list[StepNode]:
-    """The step nodes of a tree in the order a first pass ticks them (py_trees yields parents
-    after their children, but leaves keep their left-to-right order)."""
-    return [n for n in root.iterate() if isinstance(n, StepNode)]
+    """The step nodes of a tree in the order its first pass ticks them: the pass in which every
+    node succeeds. There a fallback (any control that a SUCCESS ends, ``decisive``) ticks its first
+    child only; its later children (a recovery, a skip) run only after a failure, from where the
+    robot then is, so they are nobody's successor in planning ahead or blending."""
+    if isinstance(root, StepNode):
+        return [root]
+    children = list(getattr(root, "children", []))
+    if getattr(root, "decisive", None) == Status.SUCCESS:
+        children = children[:1]
+    return [n for child in children for n in step_nodes(child)]
 
 
 def joint_chain(q_start: np.ndarray, items: list[JointTrajectory | GripperAction]) -> list[tuple[str, np.ndarray]]:

@@ -378,21 +378,6 @@ def test_a_way_back_that_does_not_plan_sends_nothing_and_the_block_stays_in_the_
     assert report.reasons == ["tree ended FAILURE: safemove: R(.) does not hold: the gripper holds block_1"]
 
 
-def test_a_recovery_is_not_planned_ahead_of_the_robot():
-    from handloop.executive.recovery import PutBack
-
-    cell = LoopCell(TWO)
-    world = WorldState(cell.scene, cell.robot.q)
-    world.update(cell.observe())
-    ctx = Context(world, cell.robot, cell.clock, cell.observe, cell.planner, cell.segments)
-    ctx.services[OBJECTS] = cell.loop
-    node = PutBack(NodeArgs("", {"source": Literal("crate_a"), "object": Literal("block_1")}, [], ctx))
-    ahead = world.robot.T_world_tcp.copy()
-    ahead[2, 3] += 0.1  # where a step before it would end
-    assert node._parts("s1", None, ahead) == ("fail", "a recovery is planned from where the robot is, not ahead")
-    assert node._parts("s1", None, world.robot.T_world_tcp)[1].startswith("no path since the grasp was recorded")
-
-
 def test_the_demo_table_names_what_became_of_each_object_that_did_not_go_straight_in():
     from handloop.cli.objects_demo import fate
 

@@ -259,3 +259,22 @@ def test_run_and_serve_choose_where_steps_plan(capsys):
         assert "--plan {inline,worker}" in text and "default on the wall clock" in text
     assert main(["run", "--task", "crate_to_crate", "--plan", "thread"]) == 2
     assert "invalid choice: 'thread'" in capsys.readouterr().err
+
+
+def test_the_first_pass_runs_a_fallbacks_first_child_only_so_a_recovery_is_nobodys_successor():
+    from handloop import trees
+    from handloop.executive.nodes import default_registry
+    from handloop.executive.recovery import PutBack, Retreat
+    from handloop.executive.trees import load_tree
+
+    built = load_tree(trees.path("empty_crate"), default_registry(), None, inputs={"source": "a", "sink": "b", "skill": "s"})
+    try:
+        order = step_nodes(built.root)
+        every = [n for n in built.root.iterate() if n in order or isinstance(n, (PutBack, Retreat))]
+        assert [n.step for n in order] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
+        assert {"put_back", "retreat"} <= {n.step for n in every}  # in the tree, after a failure only
+        assert not PutBack.plans_ahead and not Retreat.plans_ahead
+        # leave is followed by the cycle's own safemove, planned ahead from leave's end
+        assert PlanAhead(order).successor(order[4]) is order[5]
+    finally:
+        built.release()
