@@ -4,8 +4,9 @@ For each loop task (``empty_crate``, ``empty_box``, ``empty_shelf``) and teacher
 transfer is taught once; ``--n`` placements of the loop's containers are drawn and classed by the
 study's reachability check; every reachable one is run with each layout seed (or, with
 ``--spread-styles``, placement i from style i mod k with layout seed L + i), every block judged by
-physics. Writes ``runs.csv`` (one row per run) and ``summary.md`` (blocks moved per task and style,
-runs with all moved, causes counted) into ``--out``. See :mod:`handloop.sim.loop_study`.
+physics. Writes ``runs.csv`` (one row per run), ``summary.md`` (blocks moved per task and style,
+runs with all moved, causes counted) and ``blocks_by_style.png`` (:mod:`handloop.sim.loop_figures`;
+with ``--compare`` an earlier study's bars beside them) into ``--out``. See :mod:`handloop.sim.loop_study`.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--jobs", type=int, default=1, help="worker processes (default 1); results do not depend on it")
     s.add_argument("--out", default="loop-study", metavar="DIR", help="folder for runs.csv and summary.md (default ./loop-study)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    s.add_argument("--compare", default=None, metavar="RUNS.csv",
+                   help="an earlier study's runs.csv, drawn beside this one's in the figure (before / now)")
 
 
 def check(args: argparse.Namespace) -> None:
@@ -51,13 +54,16 @@ def check(args: argparse.Namespace) -> None:
     if args.objects is not None and not 1 <= args.objects <= MAX_OBJECTS:
         raise UsageError(f"--objects must be 1-{MAX_OBJECTS}, got {args.objects}")
     options.check_styles(args.styles)
+    if args.compare is not None and not Path(args.compare).is_file():
+        raise UsageError(f"--compare: no such file {args.compare}")
 
 
 def run(args: argparse.Namespace, out: Path) -> int:
     """The study, after :func:`check`; its outputs go into ``out``."""
     from handloop.cli.objects_demo import default_objects
     from handloop.sim.loop_study import FIELDS, run_loop_study, summary
-    from handloop.sim.study_report import write_csv
+    from handloop.sim.loop_figures import plot
+    from handloop.sim.study_report import read_csv, write_csv
 
     styles = list(dict.fromkeys(args.styles))
     tasks = list(LOOPS) if args.task == "all" else [args.task]
@@ -75,6 +81,7 @@ def run(args: argparse.Namespace, out: Path) -> int:
     header = (f"# Loop study: {', '.join(tasks)}, n = {args.n} placements per task, seed {args.seed}, styles "
               f"{', '.join(styles)}, {how}; blocks: {blocks}\n\n{len(rows)} rows, {wall:.0f} s wall with {args.jobs} worker(s).\n")
     (out / "summary.md").write_text(summary(rows, untaught, header))
+    figure = plot(rows, out, read_csv(Path(args.compare)) if args.compare else None)
     print((out / "summary.md").read_text())
-    print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}")
+    print(f"wrote {out / 'runs.csv'}, {out / 'summary.md'}, {figure}")
     return 0 if all(r.moved == r.blocks for r in rows if r.reachable) and not untaught else 1
