@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="crate_to_crate", choices=(*TASKS, "all", *LOOP_TASKS),
                         help="task kind to teach and reproduce, or 'all' three (default crate_to_crate); "
                              "empty_crate, empty_box, empty_shelf: teach one transfer and empty the source of --objects blocks")
-    parser.add_argument("--objects", type=int, default=None, metavar="N",
+    parser.add_argument("--objects", type=options.objects, default=None, metavar="N",
                         help=f"loop tasks: blocks in the source, 1-{MAX_OBJECTS} (default 6, or as many as the source "
                              "holds when fewer: a box 3, the shelf 3), placed by --layout-seed")
     parser.add_argument("--config", default="all", help="configuration 1-8 or 'all' (default)")
@@ -79,8 +79,6 @@ def run(args: argparse.Namespace) -> int:
     configs = _configs(args.config)
     options.check_writable(log=args.log, video=args.video)
     if args.task in LOOP_TASKS:
-        if args.objects is not None and not 1 <= args.objects <= MAX_OBJECTS:
-            raise UsageError(f"--objects must be 1-{MAX_OBJECTS}, got {args.objects}")
         if args.video or args.unsegmented:
             raise UsageError(f"--task {args.task} runs without video, with segmented skills only")
         return objects_demo.run(args, configs, SkillLibrary(args.library))

@@ -34,7 +34,7 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--layout-seed", type=options.seed, default=None, metavar="L", help="the first layout seed (default: --seed)")
     s.add_argument("--spread-styles", action="store_true",
                    help="one run per placement: placement i from style i mod (number of styles), layout seed L + i")
-    s.add_argument("--objects", type=int, default=None, metavar="N",
+    s.add_argument("--objects", type=options.objects, default=None, metavar="N",
                    help=f"blocks in the source, 1-{MAX_OBJECTS} (default as handloop demo: 6, a box or the shelf 3)")
     s.add_argument("--jobs", type=int, default=1, help="worker processes (default 1); results do not depend on it")
     s.add_argument("--out", default="loop-study", metavar="DIR", help="folder for runs.csv and summary.md (default ./loop-study)")
@@ -51,8 +51,6 @@ def check(args: argparse.Namespace) -> None:
         raise UsageError(f"--layouts must be at least 1, got {args.layouts}")
     if args.spread_styles and args.layouts != 1:
         raise UsageError("--spread-styles gives each placement its own layout (L + i); --layouts goes without it")
-    if args.objects is not None and not 1 <= args.objects <= MAX_OBJECTS:
-        raise UsageError(f"--objects must be 1-{MAX_OBJECTS}, got {args.objects}")
     options.check_styles(args.styles)
     if args.compare is not None and not Path(args.compare).is_file():
         raise UsageError(f"--compare: no such file {args.compare}")

@@ -23,6 +23,20 @@ def seed(text: str) -> int:
     return value
 
 
+def objects(text: str) -> int:
+    """An argparse type for ``--objects``: how many blocks a loop task's source holds, 1 to
+    :data:`~handloop.sim.configurations.MAX_OBJECTS` (the one check of every command that takes it)."""
+    from handloop.sim.configurations import MAX_OBJECTS
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number 1-{MAX_OBJECTS}, got {text!r}") from None
+    if not 1 <= value <= MAX_OBJECTS:
+        raise argparse.ArgumentTypeError(f"must be 1-{MAX_OBJECTS}, got {value}")
+    return value
+
+
 def check_styles(styles: list[str]) -> None:
     """Refuse a ``--styles`` list naming a teacher style there is not."""
     unknown = [s for s in styles if s not in STYLE_NAMES]
@@ -102,12 +116,20 @@ def speed(parser: argparse.ArgumentParser) -> None:
 def loop_scene(parser: argparse.ArgumentParser) -> None:
     """``--objects`` and ``--layout-seed``: the blocks of a loop task's scene. The sim serving it
     and the executive driving it must agree (``sim serve`` and ``serve`` take the same)."""
-    parser.add_argument("--objects", type=int, metavar="N", help="loop tasks (empty_crate, ...): blocks in the source (1-9, default 3)")
-    parser.add_argument("--layout-seed", type=seed, default=0, metavar="S", help="loop tasks: the seed of the blocks' poses (default 0)")
+    parser.add_argument("--objects", type=objects, metavar="N", help="loop tasks (empty_crate, ...): blocks in the source (1-9, default 3)")
+    parser.add_argument("--layout-seed", type=seed, metavar="S",
+                        help="loop tasks: the seed of the blocks' poses (default 0; a single-object cell's one block stands where its task kind has it)")
 
 
 def loop_scene_of(task: str, config: int | None, args: argparse.Namespace):
-    """The scene of loop task ``task`` in ``config`` with ``--objects`` blocks laid out by ``--layout-seed``."""
-    from handloop.sim.configurations import objects_scene
+    """The scene of loop task ``task`` in ``config`` with ``--objects`` blocks laid out by
+    ``--layout-seed``; None when ``task`` is no loop task, which refuses both options (its one
+    block stands where the task kind has it: nothing to count or lay out)."""
+    from handloop.sim.configurations import LOOP_TASKS, objects_scene
 
-    return objects_scene(config, 3 if args.objects is None else args.objects, args.layout_seed, task)
+    if task not in LOOP_TASKS:
+        given = next((o for o, v in (("--objects", args.objects), ("--layout-seed", args.layout_seed)) if v is not None), None)
+        if given:
+            raise UsageError(f"{given} goes with a loop task ({', '.join(LOOP_TASKS)}), not {task}")
+        return None
+    return objects_scene(config, 3 if args.objects is None else args.objects, args.layout_seed or 0, task)

@@ -62,13 +62,12 @@ def scene_of(args: argparse.Namespace):
     """The cell's scene (``--scene``): a scene file, or the sim's scene of a task kind in ``--config``
     (of a loop task: with ``--objects`` blocks laid out by ``--layout-seed``, as ``sim serve`` has them)."""
     from handloop.executive.scene import Scene
-    from handloop.sim.configurations import LOOP_TASKS, TASKS, scene_for
+    from handloop.sim.configurations import TASKS, scene_for
 
     spec, config = args.scene, args.config
-    if spec in LOOP_TASKS:
-        return options.loop_scene_of(spec, config, args)
-    if args.objects is not None:
-        raise UsageError(f"--objects goes with a loop task as --scene ({', '.join(LOOP_TASKS)}), not {spec}")
+    loop = options.loop_scene_of(spec, config, args)
+    if loop is not None:
+        return loop
     if spec in TASKS:
         return scene_for(spec, config)
     if config is not None:

@@ -65,14 +65,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--robot: {e}") from None
     src = parse_pose(args.source_pose, "--source-pose") if args.source_pose is not None else None
     snk = parse_pose(args.sink_pose, "--sink-pose") if args.sink_pose is not None else None
-    if args.task in LOOP_TASKS:
-        if src is not None or snk is not None:
-            raise UsageError(f"{args.task}: its containers stand in one of the configurations (--config), not at --source-pose/--sink-pose")
-        scene = options.loop_scene_of(args.task, args.config, args)
-    elif args.objects is not None:
-        raise UsageError(f"--objects goes with a loop task ({', '.join(LOOP_TASKS)}), not {args.task}")
-    else:
-        scene = scene_for(args.task, args.config, src, snk)
+    if args.task in LOOP_TASKS and (src is not None or snk is not None):
+        raise UsageError(f"{args.task}: its containers stand in one of the configurations (--config), not at --source-pose/--sink-pose")
+    scene = options.loop_scene_of(args.task, args.config, args) or scene_for(args.task, args.config, src, snk)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
