@@ -84,7 +84,7 @@ def camera_line(camera: dict | None) -> str:
 
 def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
     from handloop.sim.configurations import LOOP_TASKS, objects_scene
-    from handloop.sim.object_session import empty_source, taught_block
+    from handloop.sim.object_session import empty_source
     from handloop.sim.teacher import TeachError
     from handloop.skills.taught_object import taught_object
 
@@ -100,8 +100,7 @@ def run(args: argparse.Namespace, configs: tuple[int, ...], library) -> int:
             say(f"handloop demo: teach-in of {transfer} failed: {e}")
             return 1
     skill = skills["segmented"]
-    _, T_source_block, size = taught_block(transfer)
-    taught = taught_object(library.get(int(skill)), T_source_block, size)
+    taught = taught_object(library.get(int(skill)))  # the object as the skill records it was taught
     reports = []
     for i, k in enumerate(configs, 1):
         log = str(Path(args.log).with_suffix("")) + f"_{args.task}_config{k}.jsonl" if args.log else None

@@ -77,12 +77,12 @@ def scene_of(args: argparse.Namespace):
 
 def loop_kinds() -> dict:
     """The loop tasks this executive runs (empty_crate, empty_box, empty_shelf), each with the
-    transfer it repeats and that transfer's taught object, as the scripted teacher teaches it."""
+    transfer it repeats and the id of the object the sim's cells teach it with (where that object
+    stood, and its size, the skill records)."""
     from handloop.service.admission import LoopKind
-    from handloop.sim.configurations import LOOP_TASKS
-    from handloop.sim.object_session import taught_block
+    from handloop.sim.configurations import BLOCK, LOOP_TASKS
 
-    return {name: LoopKind(transfer, *taught_block(transfer)) for name, transfer in LOOP_TASKS.items()}
+    return {name: LoopKind(transfer, BLOCK) for name, transfer in LOOP_TASKS.items()}
 
 
 def library_opener(spec: str | None, session=None):

@@ -10,7 +10,8 @@ A request that cannot run is :class:`Rejected` with the field at fault and why.
 A **loop task** (``empty_crate``, ``empty_box``, ``empty_shelf``: a tree that chooses its objects
 with ``NextObject``) names no object (or ``all``): it moves every object of its source. Its
 skill is the one of the transfer it repeats (:class:`LoopKind`, the cell's), looked up for the
-object that transfer was taught with.
+object that transfer was taught with; the skill records where that object stood when it was
+grasped (:func:`~handloop.skills.taught_object.taught_object`), and one that does not is rejected.
 """
 
 from __future__ import annotations
@@ -20,9 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-import numpy as np
-
 from handloop import trees
+from handloop.executive.object_frames import TaughtObject
 from handloop.executive.scene import Scene
 from handloop.executive.trees.checks import node_type
 from handloop.executive.trees.document import read_document
@@ -30,6 +30,8 @@ from handloop.executive.trees.problems import TreeError
 from handloop.executive.trees.xmldoc import XElement
 from handloop.service.messages import ALL, MAX_LOOP_OBJECTS, TaskRequest
 from handloop.skills.library import NoSkill
+from handloop.skills.rules import SkillError
+from handloop.skills.taught_object import taught_object
 
 LOOP_NODE = "NextObject"  # a tree with this node chooses its objects itself: a loop tree
 
@@ -89,13 +91,12 @@ def _walk(element: XElement) -> Iterator[XElement]:
 
 @dataclass(frozen=True)
 class LoopKind:
-    """A loop task the cell runs: the transfer it repeats, and the object that transfer was taught
-    with (what the object loop maps to every object, :mod:`handloop.executive.object_frames`)."""
+    """A loop task the cell runs: the transfer it repeats, and the id of the object that transfer
+    is taught with in this cell (its skill's object; where that object stood and its size the
+    skill records)."""
 
     transfer: str  # the repeated transfer's task kind: its skill is looked up under it
     object: str  # the taught object's id (the skill's object)
-    T_source_object: np.ndarray  # where the taught object stood in the source frame
-    size: tuple[float, float, float]  # the taught object's size (m)
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,7 @@ class Admitted:
     skill: str | None  # the skill's id (None: none yet, a teach-in is needed)
     loop: LoopKind | None = None  # a loop task: what it repeats (``object`` is then ``all``)
     objects: tuple[str, ...] = ()  # a loop task: the objects its source holds in the cell's scene
+    taught: TaughtObject | None = None  # a loop task: the skill's taught object, which it maps to every object
 
 
 def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Skills, teach_in: bool,
@@ -183,13 +185,18 @@ def _admit_loop(request: TaskRequest, scene: Scene, tree: Path, is_loop: bool, t
         raise Rejected("source", f"the source {source!r} holds {len(objects)} objects; a loop task reports at most {MAX_LOOP_OBJECTS}")
     sink = _sink(request, containers, source)
     src_kind, snk_kind = scene.container(source).kind, scene.container(sink).kind
+    field = "kind" if request.kind else "tree"
     try:
-        skill = str(library.lookup(kind.transfer, src_kind, snk_kind, kind.object).id)
+        skill = library.lookup(kind.transfer, src_kind, snk_kind, kind.object)
     except NoSkill as e:  # a loop is not taught: its transfer is, as a single-object task first
         how = (f"teach {kind.transfer} first (a {kind.transfer} task and the teach action, in a cell holding its one object),"
                " then ask for the loop" if teach_in else "and this executive has no teach-in")
-        raise Rejected("kind" if request.kind else "tree", f"{e} ({how})") from None
-    return Admitted(kind.transfer, tree, source, sink, ALL, src_kind, snk_kind, skill, kind, objects)
+        raise Rejected(field, f"{e} ({how})") from None
+    try:
+        taught = taught_object(skill)
+    except SkillError as e:  # e.g. learned before skills recorded their object's pose
+        raise Rejected(field, str(e)) from None
+    return Admitted(kind.transfer, tree, source, sink, ALL, src_kind, snk_kind, str(skill.id), kind, objects, taught)
 
 
 def _sink(request: TaskRequest, containers: list[str], source: str) -> str:

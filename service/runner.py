@@ -38,8 +38,6 @@ from handloop.service.queue import QueueFull, TaskQueue
 from handloop.service.tasklog import TaskLog
 from handloop.service.teach import Taught, TeachIn, TeachInError, TeachJob
 from handloop.skills.reproduce import LibraryProvider
-from handloop.skills.rules import SkillError
-from handloop.skills.taught_object import taught_object
 
 BEAT_S = 1.0  # states of unfinished tasks are republished at least this often
 RECONNECT_S = 1.0  # how long one attempt to find a lost robot waits
@@ -303,12 +301,8 @@ class TaskService:
         segments = LibraryProvider(self._library())
         inputs = {"source": admitted.source, "sink": admitted.sink, "object": admitted.object, "skill": skill}
         loop: LoopRun | None = None
-        if admitted.loop is not None:  # the object loop as the run's objects service, as the sim's loop runs it
-            try:
-                loop = LoopRun.of(taught_object(self._library().get(int(skill)), admitted.loop.T_source_object, admitted.loop.size),
-                                  segments, admitted.objects)
-            except SkillError as e:  # a skill that teaches no object-relative transfer fails its task, not the service
-                return self._finish(task, "failed", f"the loop cannot repeat skill {skill}: {e}")
+        if admitted.taught is not None:  # the object loop as the run's objects service, as the sim's loop runs it
+            loop = LoopRun.of(admitted.taught, segments, admitted.objects)
             segments, inputs = loop.segments, LoopRun.inputs(admitted.source, admitted.sink, skill)
         progress = Progress(loop.loop if loop is not None else None)
         clock = _RunClock(self._task_timeout)

@@ -130,7 +130,7 @@ def _init_worker(skills: dict[tuple[str, str], dict]) -> None:
 def run_job(job: LoopJob) -> LoopRow:
     """Run one loop in a fresh sim and judge every block."""
     from handloop.sim.configurations import LOOP_TASKS, objects_scene
-    from handloop.sim.object_session import empty_source, taught_block
+    from handloop.sim.object_session import empty_source
     from handloop.skills.reproduce import LibraryProvider
     from handloop.skills.rules import Skill
     from handloop.skills.taught_object import taught_object
@@ -138,8 +138,7 @@ def run_job(job: LoopJob) -> LoopRow:
     transfer = LOOP_TASKS[job.task]
     learned = _SKILLS[(transfer, job.style)]
     skill = Skill.from_dict(learned["segmented"])
-    _, T_source_block, size = taught_block(transfer)
-    taught = taught_object(skill, T_source_block, size)
+    taught = taught_object(skill)
     p = job.placement
     scene = objects_scene(None, job.objects, job.layout_seed, job.task, source_pose=p.source, sink_pose=p.sink)
     r = empty_source(scene, LibraryProvider(skills=[skill]), str(skill.key), taught, task=job.task, config=p.index,

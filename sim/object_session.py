@@ -33,7 +33,7 @@ from handloop.executive.robot import Robot
 from handloop.executive.scene import Scene
 from handloop.executive.segment import SegmentProvider
 from handloop.executive.task import RATE_HZ, TaskReport, run_task
-from handloop.sim.configurations import BLOCK, LOOP_TASKS, SINK, SOURCE, scene_for
+from handloop.sim.configurations import LOOP_TASKS, SINK, SOURCE
 from handloop.sim.judge import BLOCK_REST_ROLES, REST_SPEED, REST_SPIN, VOLUME_MARGIN, Collision, collisions, judge
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimClock, SimRobot
@@ -161,15 +161,6 @@ def judge_stacked(sim, scene: Scene, block: str, base: str) -> list[str]:
     if np.any(np.abs(T_sink_block[:2, 3]) + max(size[:2]) / 2 > np.asarray(sink.inner[:2]) / 2 + VOLUME_MARGIN):
         reasons.append(f"{block} is not over the floor of {SINK}")
     return reasons
-
-
-def taught_block(transfer: str) -> tuple[str, np.ndarray, tuple[float, float, float]]:
-    """The object the scripted teacher demonstrates ``transfer`` with: its id, where it stands in
-    the source frame (the same in every configuration) and its size, what a loop needs of the
-    taught object besides the skill (:func:`handloop.skills.taught_object.taught_object`)."""
-    scene = scene_for(transfer, 1)
-    block = scene.block(BLOCK)
-    return BLOCK, block.T_container(scene.container(SOURCE)), block.size
 
 
 def judge_blocks(sim, scene: Scene, task: str, intervals: list, on: dict[str, str] | None = None,

@@ -6,7 +6,9 @@ finger opening and the commanded one, every :data:`RATE_HZ` (250 Hz, above the f
 minimum; a teacher's style may ask for 100 Hz-1 kHz, with uneven sampling intervals as a real
 driver's time stamps have). The teacher's buttons are recorded as they are pressed: segment
 marks (a rule starts now; a teacher who does not press them still lets the recorder keep the
-rules' time spans for the success check) and gripper events (grasp, release). At the end the task description and the source and
+rules' time spans for the success check) and gripper events (grasp, release). Where the object
+stood when the grasp closed on it, and where it came to rest at the end, are read from physics
+(the sim's ground truth, as a cell's perception would see them). At the end the task description and the source and
 sink poses are taken from the scene the demonstration happened in, and everything goes into
 a :class:`skills.demonstration.Demonstration` (format: ``docs/demonstration.md``).
 
@@ -22,8 +24,9 @@ import numpy as np
 
 from handloop.executive.scene import Scene
 from handloop.sim.configurations import BLOCK, SINK, SOURCE
+from handloop.sim.observe import observe
 from handloop.sim.robot import SimRobot
-from handloop.skills.demonstration import Demonstration, DemonstrationRecorder, EventKind, TaskDescription
+from handloop.skills.demonstration import Demonstration, DemonstrationRecorder, EventKind, ObjectPoses, TaskDescription
 
 RATE_HZ = 250.0
 
@@ -50,6 +53,7 @@ class Recorder:
         self._next = sim.time
         self._marks: list[tuple[float, str]] = []
         self._last = -np.inf
+        self._grasped: dict[str, np.ndarray] = {}  # block id -> T_world_block when a grasp first closed on it
         self.sample()
 
     # --- what the robot does ---------------------------------------------------------------
@@ -82,6 +86,13 @@ class Recorder:
         """A gripper event that the teacher's button started at sim time ``t``."""
         self._rec.event(t, kind, width, force)
 
+    def grasping(self, what: str) -> None:
+        """The teacher's grasp is about to close on ``what``: a block stands now where it was grasped
+        (the first grasp of it counts; a lid's handle is no block)."""
+        blocks = observe(self.sim).blocks
+        if what in blocks:
+            self._grasped.setdefault(what, blocks[what])
+
     @property
     def marks(self) -> list[tuple[float, str]]:
         return list(self._marks)
@@ -102,4 +113,6 @@ class Recorder:
             kind=task_kind, object_id=obj.id, object_size=tuple(float(v) for v in obj.size),
             source_id=src.id, source_kind=src.kind, sink_id=snk.id, sink_kind=snk.kind,
         )
-        return self._rec.finish(task, np.array(src.T_world), np.array(snk.T_world), metadata)
+        grasp = self._grasped.get(block)
+        poses = None if grasp is None else ObjectPoses(grasp, observe(self.sim).blocks[block], "sim truth")
+        return self._rec.finish(task, np.array(src.T_world), np.array(snk.T_world), metadata, poses)

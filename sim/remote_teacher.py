@@ -231,6 +231,9 @@ class _Marks:
     def event(self, t: float, kind: str, width: float, force: float = 0.0) -> None:
         """The executive records the gripper's events from the robot: nothing to write down here."""
 
+    def grasping(self, what: str) -> None:
+        """The executive sees where the object stood at the grasp: nothing to write down here."""
+
 
 class RemoteTeacher(Teacher):
     """The scripted teacher acting through :class:`WatchedRobot` instead of an in-process sim."""

@@ -675,6 +675,7 @@ class Teacher:
 
     def _grasp(self, s: Grasp) -> None:
         t_press = self.sim.time
+        self.recorder.grasping(s.what)
         self.sim.gripper_grasp(s.width, s.force)
         self.recorder.gripper_command = s.width
         self._wait_gripper(f"grasp {s.what}")

@@ -131,6 +131,35 @@ class SegmentMark:
         return cls(t=_number(_field(d, "t", where), f"{where}.t"), step=_string(_field(d, "step", where), f"{where}.step"))
 
 
+@dataclass(frozen=True)
+class ObjectPoses:
+    """Where the demonstrated object was seen, in the world frame: ``grasp`` where it stood when
+    the teacher's grasp closed on it (the pose an object loop maps to every other object), and
+    ``placed`` where it came to rest after the release (None: not seen). ``seen_by`` says what saw
+    it (``sim truth``: the sim's physics; ``scene layout``: the cell's layout, as the executive
+    believed it; a perception's name)."""
+
+    grasp: np.ndarray
+    placed: np.ndarray | None = None
+    seen_by: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "grasp", _rigid(self.grasp, "object_pose.grasp"))
+        if self.placed is not None:
+            object.__setattr__(self, "placed", _rigid(self.placed, "object_pose.placed"))
+        if not isinstance(self.seen_by, str):
+            raise DemonstrationError(f"object_pose.seen_by must be a string, got {_short(self.seen_by)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"grasp": self.grasp.tolist(), "placed": None if self.placed is None else self.placed.tolist(),
+                "seen_by": self.seen_by}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> ObjectPoses:
+        grasp = _field(d, "grasp", "object_pose")  # (the constructor checks every pose)
+        return cls(grasp, d.get("placed"), d.get("seen_by", ""))
+
+
 @dataclass
 class Demonstration:
     """A demonstration (constructor arguments are exactly the file's content; see the module doc).
@@ -140,7 +169,9 @@ class Demonstration:
     the world (robot base) frame; ``joints`` (N, joints of the robot) radians; ``gripper_width`` (N,) measured finger
     opening in metres; ``gripper_command`` (N,) the commanded opening in metres.
     ``T_world_source`` / ``T_world_sink`` are the containers' 4x4 poses during the demonstration
-    (see :func:`executive.geometry.planar` for a pose from ``x, y, yaw``).
+    (see :func:`executive.geometry.planar` for a pose from ``x, y, yaw``). ``object_poses``: where
+    the object stood at the grasp and came to rest after the release (None: not recorded; a skill
+    learned from it cannot be repeated for other objects, docs/skills.md).
     """
 
     task: TaskDescription
@@ -155,6 +186,7 @@ class Demonstration:
     events: list[GripperEvent] = field(default_factory=list)
     marks: list[SegmentMark] = field(default_factory=list)
     metadata: dict[str, Any] = field(default_factory=dict)
+    object_poses: ObjectPoses | None = None
 
     def __post_init__(self) -> None:
         self.t = _floats(self.t, (None,), "samples.t")
@@ -270,6 +302,7 @@ class Demonstration:
             "events": [e.to_dict() for e in self.events],
             "marks": [m.to_dict() for m in self.marks],
             "metadata": self.metadata,
+            **({"object_pose": self.object_poses.to_dict()} if self.object_poses is not None else {}),
         }
 
     @classmethod
@@ -300,6 +333,7 @@ class Demonstration:
             events=[GripperEvent.from_dict(e, f"events[{i}]") for i, e in enumerate(events)],
             marks=[SegmentMark.from_dict(m, f"marks[{i}]") for i, m in enumerate(marks)],
             metadata=d.get("metadata", {}),
+            object_poses=ObjectPoses.from_dict(d["object_pose"]) if d.get("object_pose") is not None else None,
         )
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -379,13 +413,13 @@ class DemonstrationRecorder:
         self._marks.append(SegmentMark(float(t), step))
 
     def finish(self, task: TaskDescription, T_world_source: np.ndarray, T_world_sink: np.ndarray,
-               metadata: dict[str, Any] | None = None) -> Demonstration:
+               metadata: dict[str, Any] | None = None, object_poses: ObjectPoses | None = None) -> Demonstration:
         return Demonstration(
             task=task, t=np.array(self._t), position=np.array(self._p), quaternion=np.array(self._q),
             joints=np.array(self._joints), gripper_width=np.array(self._width),
             gripper_command=np.array(self._command), T_world_source=T_world_source,
             T_world_sink=T_world_sink, events=list(self._events), marks=list(self._marks),
-            metadata=dict(metadata or {}),
+            metadata=dict(metadata or {}), object_poses=object_poses,
         )
 
 

@@ -19,7 +19,7 @@ from handloop.executive.geometry import inverse, pose_to_transform, quat_angle, 
 
 from .demonstration import Demonstration, GripperEvent
 from .dmp import PositionDMP, QuaternionDMP
-from .rules import TASK_STEP, MotionPrimitive, Part, Provenance, LearnedSegment, Skill, TimelineStep
+from .rules import TASK_STEP, MotionPrimitive, Part, Provenance, LearnedSegment, Skill, TaughtPose, TimelineStep
 from .segmentation import RuleSpan, Segmentation, SegmentationError, segment
 from .shape import smooth_motion
 
@@ -144,8 +144,9 @@ def learn(demo: Demonstration, *, auto_segment: bool = False, demo_path: str = "
     timeline = _timeline(rules)
     tcp = pose_to_transform(demo.position[[first, last]], demo.quaternion[[first, last]])
     provenance = Provenance(demo_path, demo_sha256, datetime.now(timezone.utc).isoformat(timespec="seconds"), seg.method)
+    taught = None if demo.object_poses is None else TaughtPose.of(demo.object_poses, demo.T_world_source, demo.T_world_sink)
     common = dict(task=demo.task, T_world_source=demo.T_world_source.copy(), T_world_sink=demo.T_world_sink.copy(),
-                  start_pose=tcp[0], goal_pose=tcp[1], timeline=timeline, provenance=provenance)
+                  start_pose=tcp[0], goal_pose=tcp[1], timeline=timeline, provenance=provenance, taught_pose=taught)
     skill = Skill(variant="segmented", rules=rules, **common)
     sl = slice(first, last + 1)
     whole = fit_motion(TASK_STEP, demo.t[sl] - t0, demo.position[sl], demo.quaternion[sl])

@@ -23,9 +23,13 @@ import platformdirs
 from handloop.executive.input_limits import parse_json
 
 from .demonstration import DemonstrationError, TaskDescription
-from .rules import Provenance, LearnedSegment, Skill, SkillError, TaskKey, TimelineStep, Variant, part_from_dict, part_to_dict, pi_group
+from .rules import (Provenance, LearnedSegment, Skill, SkillError, TaskKey, TaughtPose, TimelineStep, Variant, part_from_dict,
+                    part_to_dict, pi_group)
 
 SCHEMA_VERSION = 1
+# A column added to version 1 since, nullable: a library written before gains it when it is first
+# opened, and older handloops read a library with it as before (so the version stays 1).
+ADDED_COLUMN = "taught_pose"
 ENV_LIBRARY = "HANDLOOP_LIBRARY"
 
 _SCHEMA = """
@@ -47,6 +51,7 @@ CREATE TABLE IF NOT EXISTS skills (
     demo_sha256 TEXT NOT NULL,
     learned_at TEXT NOT NULL,
     segmentation TEXT NOT NULL,
+    taught_pose TEXT,
     UNIQUE (task_kind, source_kind, sink_kind, object, variant)
 );
 CREATE TABLE IF NOT EXISTS rules (
@@ -152,6 +157,23 @@ class SkillLibrary:
                 if missing:
                     what = f"no table {table!r}" if not have else f"table {table!r} lacks column {missing[0]!r}"
                     raise LibraryError(f"{self.path}: not a handloop skill library of version {SCHEMA_VERSION} ({what})")
+        self._add_column()
+
+    def _add_column(self) -> None:
+        """Give a library written before the column added since (``taught_pose``, nullable): its
+        skills then record no taught object pose. A library that cannot be written is read as it is."""
+        def has() -> bool:
+            with self._reading("not a handloop skill library"):
+                return ADDED_COLUMN in {r[1] for r in self._db.execute("PRAGMA table_info(skills)")}
+
+        if not has():
+            try:
+                with self._transaction():
+                    if not has():  # (another process may have been first)
+                        self._db.execute(f"ALTER TABLE skills ADD COLUMN {ADDED_COLUMN} TEXT")
+            except LibraryError:  # read-only: its skills are read without what they could not record
+                pass
+        self._taught_pose = ADDED_COLUMN if has() else "NULL"
 
     def _tables(self) -> set[str]:
         return {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -207,12 +229,13 @@ class SkillLibrary:
         p = skill.provenance
         cur = self._db.execute(
             "INSERT INTO skills (task_kind, source_kind, sink_kind, object, variant, task, T_world_source,"
-            " T_world_sink, start_pose, goal_pose, timeline, demo_path, demo_sha256, learned_at, segmentation)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            " T_world_sink, start_pose, goal_pose, timeline, demo_path, demo_sha256, learned_at, segmentation, taught_pose)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (key.task_kind, key.source_kind, key.sink_kind, key.object, skill.variant,
              _js(skill.task.to_dict()), _js(skill.T_world_source.tolist()), _js(skill.T_world_sink.tolist()),
              _js(skill.start_pose.tolist()), _js(skill.goal_pose.tolist()),
-             _js([s.to_dict() for s in skill.timeline]), p.demo_path, p.demo_sha256, p.learned_at, p.segmentation),
+             _js([s.to_dict() for s in skill.timeline]), p.demo_path, p.demo_sha256, p.learned_at, p.segmentation,
+             None if skill.taught_pose is None else _js(skill.taught_pose.to_dict())),
         )
         skill_id = int(cur.lastrowid)
         for seq, rule in enumerate(skill.rules):
@@ -263,7 +286,7 @@ class SkillLibrary:
     def _get(self, skill_id: int) -> Skill:
         row = self._db.execute(
             "SELECT id, variant, task, T_world_source, T_world_sink, start_pose, goal_pose, timeline,"
-            " demo_path, demo_sha256, learned_at, segmentation FROM skills WHERE id = ?", (skill_id,)
+            f" demo_path, demo_sha256, learned_at, segmentation, {self._taught_pose} FROM skills WHERE id = ?", (skill_id,)
         ).fetchone()
         if row is None:
             raise NoSkill(f"no skill with id {skill_id} in {self.path}")
@@ -316,6 +339,7 @@ class SkillLibrary:
                 timeline=[TimelineStep.from_dict(_object(s, f"timeline[{i}]")) for i, s in enumerate(timeline)],
                 provenance=Provenance(*(_text(v, n) for v, n in zip(row[8:12], _PROVENANCE))),
                 id=sid,
+                taught_pose=None if row[12] is None else TaughtPose.from_dict(_object(_json(row[12], "taught_pose"), "taught_pose")),
             )
         # The rows are data from a file: any shape error in them is a malformed skill, not a bug.
         except (SkillError, DemonstrationError, ValueError, KeyError, TypeError, IndexError, AttributeError,

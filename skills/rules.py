@@ -17,10 +17,10 @@ from typing import Any, Literal, Union
 
 import numpy as np
 
-from handloop.executive.geometry import pose_to_transform, transform_to_pose
+from handloop.executive.geometry import inverse, pose_to_transform, transform_to_pose
 from handloop.executive.rules import PI_GROUPS, RULES, STEP_FRAME, STEPS, Frame
 
-from .demonstration import GripperEvent, TaskDescription
+from .demonstration import GripperEvent, ObjectPoses, TaskDescription
 from .dmp import DMPError, PositionDMP, QuaternionDMP
 
 Variant = Literal["segmented", "unsegmented"]
@@ -263,9 +263,52 @@ class Provenance:
                 "learned_at": self.learned_at, "segmentation": self.segmentation}
 
 
+@dataclass(frozen=True)
+class TaughtPose:
+    """Where the demonstration's object stood, in the frames its rules are learned in:
+    ``T_source_object`` when the hand grasped it, ``T_sink_object`` where it came to rest after the
+    release (None: not seen), and what saw it (``seen_by``, as the demonstration says)."""
+
+    T_source_object: np.ndarray
+    T_sink_object: np.ndarray | None = None
+    seen_by: str = ""
+
+    @classmethod
+    def of(cls, poses: ObjectPoses, T_world_source: np.ndarray, T_world_sink: np.ndarray) -> TaughtPose:
+        """A demonstration's object poses (world) in its source and sink frames."""
+        placed = None if poses.placed is None else inverse(T_world_sink) @ poses.placed
+        return cls(inverse(T_world_source) @ poses.grasp, placed, poses.seen_by)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"T_source_object": self.T_source_object.tolist(),
+                "T_sink_object": None if self.T_sink_object is None else self.T_sink_object.tolist(), "seen_by": self.seen_by}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TaughtPose:
+        try:
+            placed = d.get("T_sink_object")
+            return cls(_pose4(d["T_source_object"], "T_source_object"),
+                       None if placed is None else _pose4(placed, "T_sink_object"), str(d.get("seen_by", "")))
+        except KeyError as e:
+            raise SkillError(f"taught_pose lacks {e.args[0]!r}") from None
+        except AttributeError:
+            raise SkillError(f"taught_pose is a JSON {type(d).__name__}, not an object") from None
+
+
+def _pose4(value: Any, name: str) -> np.ndarray:
+    T = np.asarray(value, float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise SkillError(f"{name} is not a finite 4x4 pose")
+    return T
+
+
 @dataclass
 class Skill:
-    """A learned skill (see the module doc). ``id`` is assigned by the library."""
+    """A learned skill (see the module doc). ``id`` is assigned by the library.
+
+    ``taught_pose``: where its demonstration's object stood (None: the demonstration did not
+    record it; such a skill reproduces its one task, but an object loop cannot repeat it).
+    """
 
     task: TaskDescription
     variant: Variant
@@ -277,6 +320,7 @@ class Skill:
     timeline: list[TimelineStep]
     provenance: Provenance
     id: int | None = None
+    taught_pose: TaughtPose | None = None
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -318,6 +362,7 @@ class Skill:
             "start_pose": self.start_pose.tolist(), "goal_pose": self.goal_pose.tolist(),
             "timeline": [s.to_dict() for s in self.timeline],
             "provenance": self.provenance.to_dict(),
+            "taught_pose": None if self.taught_pose is None else self.taught_pose.to_dict(),
             "rules": [r.to_dict() for r in self.rules],
         }
 
@@ -335,6 +380,7 @@ class Skill:
                 timeline=[TimelineStep.from_dict(s) for s in d["timeline"]],
                 provenance=Provenance(**d["provenance"]),
                 id=d.get("id"),
+                taught_pose=TaughtPose.from_dict(d["taught_pose"]) if d.get("taught_pose") is not None else None,
             )
         except KeyError as e:
             raise SkillError(f"skill lacks {e.args[0]!r}") from None

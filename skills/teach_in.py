@@ -3,14 +3,16 @@
 The executive records what the robot did while the teacher's hand drove it
 (:class:`~handloop.executive.bridge.teleop.TeleopLink`), turns the recording into a
 :class:`~handloop.skills.demonstration.Demonstration` (TCP poses by the executive's forward
-kinematics of the measured joints; the task description and the source and sink poses from
-the world the executive knows), asks a sim to judge it when one serves the robot, learns it
+kinematics of the measured joints; the task description, the source and sink poses and where
+the object stood at the grasp from the world the executive knows), asks a sim to judge it when one serves the robot, learns it
 and stores both skill variants in the library. docs/teach-in.md shows the data flow.
 """
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -25,7 +27,7 @@ from handloop.executive.bridge.truth import poses as truth_poses
 from handloop.executive.motion.kinematics import ArmKinematics
 from handloop.executive.scene import Scene
 
-from .demonstration import Demonstration, DemonstrationError, DemonstrationRecorder, TaskDescription
+from .demonstration import Demonstration, DemonstrationError, DemonstrationRecorder, ObjectPoses, TaskDescription
 from .learn import LearnResult, learn
 from .library import LibraryError
 from .segmentation import SegmentationError
@@ -55,8 +57,79 @@ class TeachInResult:
     targets: int  # hand targets forwarded to the robot
 
 
+MOVED_M = 0.005  # the object has left where it stood once it is this far from it (a lift, not the fingers centring it)
+TRACK_S = 900.0  # the object's poses kept while recording (at the sim's 50 Hz of truth: 45 000)
+
+
+class ObjectTrack:
+    """The poses of one object in the sim's ground truth (``sim/truth``) while a teach-in records,
+    stamped in the robot's clock: where it stood when the grasp that took it closed
+    (:meth:`at_grasp`), and where it lies now (:meth:`newest`)."""
+
+    def __init__(self, session: zenoh.Session, robot: str, obj: str, rate_hz: float = 50.0) -> None:
+        from handloop.executive.bridge.keys import Keys
+
+        self.object = obj
+        self._poses: deque[tuple[float, np.ndarray]] = deque(maxlen=int(TRACK_S * rate_hz))
+        self._lock = threading.Lock()
+        self._sub = session.declare_subscriber(Keys(robot).sim_truth, self._put)
+
+    def _put(self, sample: zenoh.Sample) -> None:
+        try:
+            t = m.decode(m.Truth, sample.payload.to_bytes())
+        except m.MessageError:  # (the executive's own truth reader reports bad messages)
+            return
+        pose = t.blocks.get(self.object)
+        if pose is not None:
+            with self._lock:
+                self._poses.append((t.stamp, np.reshape(pose, (4, 4))))
+
+    def at_grasp(self, grasps: list[float]) -> np.ndarray | None:
+        """Where the object stood when the grasp that took it closed (:func:`pose_at_grasp`)."""
+        with self._lock:
+            return pose_at_grasp(list(self._poses), grasps)
+
+    def newest(self) -> np.ndarray | None:
+        with self._lock:
+            return self._poses[-1][1] if self._poses else None
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:  # already gone with a closed session
+            pass
+
+
+def pose_at_grasp(poses: list[tuple[float, np.ndarray]], grasps: list[float]) -> np.ndarray | None:
+    """Where an object seen at ``poses`` (stamp, T_world_object; oldest first) stood at the last of
+    the ``grasps`` (times) before it left where it first stood: the grasp that took it (a lid's
+    handle grasped before does not count). None: it was not seen before that grasp, or no grasp came
+    before it left."""
+    if not poses:
+        return None
+    start = poses[0][1][:3, 3]
+    left = next((t for t, T in poses if np.linalg.norm(T[:3, 3] - start) > MOVED_M), np.inf)
+    taken = [t for t in grasps if t <= left]
+    before = [T for t, T in poses if taken and t <= taken[-1]]
+    return before[-1] if before else None
+
+
+def object_poses(roles: Roles, scene: Scene, T_world_source: np.ndarray, recording: Recording,
+                 track: ObjectTrack | None) -> ObjectPoses:
+    """Where the teach-in's object stood at the grasp and came to rest: from the sim's truth when
+    it tracked the object, else where the executive's world has it (the scene's layout, in the
+    source where it stands now), with nothing known of where it came to rest."""
+    grasps = [recording.stamp0 + t for t, kind, *_ in recording.events if kind == "grasp"]
+    seen = track.at_grasp(grasps) if track is not None else None
+    if seen is not None:
+        return ObjectPoses(seen, track.newest(), "sim truth")
+    block = scene.block(roles.object)
+    return ObjectPoses(T_world_source @ block.T_container(scene.container(roles.source)), None, "scene layout")
+
+
 def demonstration(recording: Recording, task: TaskDescription, T_world_source: np.ndarray, T_world_sink: np.ndarray,
-                  metadata: dict[str, Any] | None = None, kinematics: ArmKinematics | None = None) -> Demonstration:
+                  metadata: dict[str, Any] | None = None, kinematics: ArmKinematics | None = None,
+                  object_poses: ObjectPoses | None = None) -> Demonstration:
     """The demonstration of a teach-in's recording (TCP poses by forward kinematics)."""
     arm = kinematics or ArmKinematics()
     rec = DemonstrationRecorder()
@@ -68,7 +141,7 @@ def demonstration(recording: Recording, task: TaskDescription, T_world_source: n
     for t, step in recording.marks:
         rec.mark(t, step)
     try:
-        return rec.finish(task, np.asarray(T_world_source, float), np.asarray(T_world_sink, float), metadata)
+        return rec.finish(task, np.asarray(T_world_source, float), np.asarray(T_world_sink, float), metadata, object_poses)
     except DemonstrationError as e:
         raise TeachInError(f"teach-in: the recording is not a usable demonstration: {e}") from None
 
@@ -79,13 +152,15 @@ def teach_in(session: zenoh.Session, robot: ZenohRobot, roles: Roles, scene: Sce
     """Record one demonstration from the teacher's stream on ``robot`` (ready), judge, learn, store.
 
     ``truth`` (a :class:`~handloop.executive.bridge.truth.ZenohTruth`) gives the source and sink
-    poses as the sim has them; without it the scene's are taken. ``library`` (a
+    poses as the sim has them, and the object's at the grasp (:class:`ObjectTrack`); without it
+    the scene's are taken. ``library`` (a
     :class:`~handloop.skills.library.SkillLibrary`) receives both skill variants; without it
     the demonstration is only learned. The teacher hears the outcome on ``teleop/status``.
     Raises :class:`TeachInError` (the teacher is told why).
     """
     arm = ArmKinematics()
     link = TeleopLink(session, robot, tcp=arm.fk)
+    track = ObjectTrack(session, robot.name, roles.object) if truth is not None else None
     try:
         wall0 = time.perf_counter()
         rec = link.record(timeout=timeout, cancelled=cancelled)
@@ -100,7 +175,8 @@ def teach_in(session: zenoh.Session, robot: ZenohRobot, roles: Roles, scene: Sce
                     "recorded_wall_s": round(time.perf_counter() - wall0, 2)}
         if verdict is not None:
             metadata["judged"] = {"success": verdict.success, "block_pose": list(verdict.block_pose)}
-        demo = demonstration(rec, roles.describe(scene), T_src, T_snk, metadata, arm)
+        poses = object_poses(roles, scene, T_src, rec, track)
+        demo = demonstration(rec, roles.describe(scene), T_src, T_snk, metadata, arm, poses)
         link.announce("learning", f"{len(demo.t)} samples, {len(demo.marks)} marks, {len(demo.events)} gripper events")
         try:
             learned = learn(demo, demo_path=f"zenoh:{robot.name}/teleop")
@@ -115,6 +191,8 @@ def teach_in(session: zenoh.Session, robot: ZenohRobot, roles: Roles, scene: Sce
         raise
     finally:
         link.close()
+        if track is not None:
+            track.close()
 
 
 def _poses(scene: Scene, roles: Roles, truth: Any) -> tuple[np.ndarray, np.ndarray]:

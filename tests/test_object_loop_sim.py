@@ -11,7 +11,7 @@ from handloop.executive.motion.planner import PlanningError
 from handloop.executive.planning import WorldStepPlanner
 from handloop.sim.observe import observe
 
-from handloop.sim.configurations import BLOCK, SOURCE, objects_scene, scene_for
+from handloop.sim.configurations import objects_scene
 from handloop.sim.object_session import empty_source
 from handloop.sim.teacher import teach
 from handloop.skills.learn import learn_file
@@ -25,9 +25,7 @@ def _taught(task: str, tmp_path):
     demo = tmp_path / f"{task}.json"
     teach(task, config=1, seed=0, out=demo)
     skill = learn_file(demo).skill
-    teaching = scene_for(task, 1)
-    block = teaching.block(BLOCK)
-    return skill, taught_object(skill, block.T_container(teaching.container(SOURCE)), block.size)
+    return skill, taught_object(skill)
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,7 @@ from handloop.executive.robot_model import PANDA
 from handloop.executive.rules import Roles
 from handloop.executive.scene import BlockSpec, Scene
 from handloop.executive.world import WorldState
-from handloop.sim.configurations import (BLOCK, SCENE_SLACK, SINK, SOURCE, WALL_GAP, objects_scene, scene_for)
+from handloop.sim.configurations import SCENE_SLACK, SINK, SOURCE, WALL_GAP, objects_scene
 from handloop.sim.observe import observe
 from handloop.sim.robot import SimClock, SimRobot
 from handloop.sim.teacher import teach
@@ -45,9 +45,7 @@ def taught_shelf(tmp_path_factory):
     demo = tmp_path_factory.mktemp("shelf") / "shelf.json"
     teach("shelf_to_crate", config=1, seed=1, out=demo)
     skill = learn_file(demo).skill
-    teaching = scene_for("shelf_to_crate", 1)
-    block = teaching.block(BLOCK)
-    return skill, taught_object(skill, block.T_container(teaching.container(SOURCE)), block.size)
+    return skill, taught_object(skill)
 
 
 def _ctx(offsets: dict[str, tuple[float, float, float]], taught_shelf, config: int = 1) -> tuple[Context, ObjectLoop]:

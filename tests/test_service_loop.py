@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from handloop.executive import geometry as g
 from handloop.executive.object_loop import ObjectLoop, ObjectResult
 from handloop.service import messages as m
 from handloop.service.admission import LoopKind, Rejected, TreeCatalog, admit
@@ -15,12 +16,39 @@ from handloop.service.progress import loop_progress
 from handloop.service.runner import TaskService
 from handloop.service.tasklog import TaskLog
 from handloop.sim.configurations import objects_scene, scene_for
+from handloop.skills.demonstration import ObjectPoses
+from handloop.skills.learn import learn
 from tests.published import Published
-from tests.test_service import Library, request
+from tests.skills_synth import make_demo
+from tests.test_service import Library as SingleLibrary
+from tests.test_service import request
 
-LOOPS = {"empty_crate": LoopKind("crate_to_crate", "block_1", np.eye(4), (0.04, 0.04, 0.04)),
-         "empty_box": LoopKind("box_to_box", "block_1", np.eye(4), (0.04, 0.04, 0.04))}
+LOOPS = {"empty_crate": LoopKind("crate_to_crate", "block_1"), "empty_box": LoopKind("box_to_box", "block_1")}
 SCENE = objects_scene(1, 3, 0, "empty_crate")
+TAUGHT_AT = g.planar(0.012, -0.02, 0.3, 0.02)  # where the demonstration grasped its block, in the source frame
+
+
+def _learned(pose: bool):
+    """crate_to_crate learned (as skill 7) from a synthetic demonstration, with or without its object's pose."""
+    demo = make_demo("crate_to_crate")
+    demo.object_poses = ObjectPoses(demo.T_world_source @ TAUGHT_AT, None, "test") if pose else None
+    skill = learn(demo).skill
+    skill.id = 7
+    return skill
+
+
+class Library(SingleLibrary):
+    """The service tests' library, its crate_to_crate a learned skill (a loop reads its taught object)."""
+
+    skill = _learned(pose=True)
+
+    def lookup(self, *key, **kw):
+        super().lookup(*key, **kw)  # (NoSkill for anything else)
+        return self.skill
+
+
+class OldLibrary(Library):
+    skill = _learned(pose=False)
 
 
 def loop_request(task_id: str = "l1", **kw) -> m.TaskRequest:
@@ -35,6 +63,18 @@ def test_a_loop_task_is_admitted_with_every_object_of_its_source_and_its_transfe
         assert (ok.source, ok.sink, ok.object, ok.skill, ok.tree.name) == ("source", "sink", "all", "7", "empty_crate.xml")
         assert ok.task_kind == "crate_to_crate" and ok.loop is LOOPS["empty_crate"]
         assert ok.objects == ("block_1", "block_2", "block_3")
+        # The object the loop maps to every block is the one the skill records, not the cell's layout.
+        assert np.allclose(ok.taught.T_source_object, TAUGHT_AT) and ok.taught.size == Library.skill.task.object_size
+
+
+def test_a_loop_task_whose_skill_records_no_taught_object_is_rejected_naming_the_skill():
+    with pytest.raises(Rejected) as e:
+        admit(loop_request(), SCENE, TreeCatalog(), OldLibrary(), teach_in=False, loops=LOOPS)
+    assert e.value.field == "kind"
+    assert str(e.value).startswith("skill 7 (segmented) for crate_to_crate (crate -> crate, object block_1) "
+                                   "records no taught object pose"), str(e.value)
+    ok = admit(request(kind="crate_to_crate"), scene_for("crate_to_crate"), TreeCatalog(), OldLibrary(), teach_in=False, loops=LOOPS)
+    assert ok.skill == "7" and ok.taught is None  # its one task it still runs
 
 
 def test_a_bad_loop_request_is_rejected_naming_the_field():
@@ -155,3 +195,4 @@ def test_the_desk_accepts_a_loop_task_with_its_objects_waiting(tmp_path):
     # The task log keeps the loop's progress (a restart answers with it).
     logged = {s.task_id: s for _, s in TaskLog(tmp_path / "t.db").load()}
     assert logged["l1"].loop == first.loop
+

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
+from handloop.sim.configurations import BLOCK, SINK, SOURCE, scene_for
 from handloop.skills.demonstration import Demonstration
 from handloop.skills.learn import learn_file
 from handloop.skills.library import SkillLibrary
@@ -53,6 +55,13 @@ def test_a_teach_in_over_zenoh_records_a_demonstration_that_learns_and_reproduce
     assert demo.rate_hz >= 100 and demo.metadata["teacher"] == "teleop stream"
     assert [e.kind for e in demo.events] == ["grasp", "release"]
     assert [mk.step for mk in demo.marks] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
+    # Where the block stood when the grasp closed, from the sim's truth over zenoh (the layout, settled),
+    # and where it came to rest: in the sink.
+    scene = scene_for(TASK, 1)
+    block, source, sink = scene.block(BLOCK), scene.container(SOURCE), scene.container(SINK)
+    assert demo.object_poses.seen_by == "sim truth"
+    assert np.linalg.norm(demo.object_poses.grasp[:3, 3] - (source.T_world @ block.T_container(source))[:3, 3]) < 1e-3
+    assert np.all(np.abs((np.linalg.inv(sink.T_world) @ demo.object_poses.placed)[:2, 3]) < np.asarray(sink.inner[:2]) / 2)
     learned = learn_file(demo_path)
     assert [r.step for r in learned.skill.rules] == ["approach", "pickup", "move", "placedown", "leave", "safemove"]
     assert {s.key.task_kind for s in SkillLibrary(library).summaries()} == {TASK}
