@@ -2,8 +2,8 @@
 and in a loop task its objects (:func:`loop_progress`).
 
 Read from the step nodes' own statuses and the object loop's results after each tick (a few
-dozen attribute reads: the tick stays fast); :meth:`Progress.read` says whether anything a
-supervisor sees has changed.
+dozen attribute reads, and in a loop task one small struct per object: the tick stays fast);
+:meth:`Progress.read` says whether anything a supervisor sees has changed.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ class Snapshot:
     step_status: str  # "running", or "waiting" while a pause holds it before it begins
     steps_done: int
     steps_total: int
-    objects: tuple = ()  # a loop task: the current object, why it ended, each object's result as a supervisor sees it
+    loop: m.LoopProgress | None = None  # a loop task: its objects as a supervisor sees them (:func:`loop_progress`)
 
 
 class Progress:
@@ -62,11 +62,8 @@ class Progress:
         """Take a new snapshot; whether it differs from the previous one."""
         running = next((n for n in self._steps if n.status == Status.RUNNING), None)
         done = self._done()
-        loop = self.loop
-        objects = () if loop is None else (loop.current, loop.ended, tuple(
-            (r.object, r.status, r.attempts, r.place, r.lies, len(r.failures)) for r in loop.results.values()))
         snap = Snapshot(running.step if running else "", ("waiting" if running.waiting else "running") if running else "",
-                        done, self._total(), objects)
+                        done, self._total(), None if self.loop is None else loop_progress(self.loop))
         changed, self.last = snap != self.last, snap
         return changed
 

@@ -337,8 +337,8 @@ class TaskService:
         with self._lock:
             s.step, s.step_status, s.steps_done, s.steps_total = snap.step, snap.step_status, snap.steps_done, snap.steps_total
             s.live_tree = progress.tree_text()
-            if progress.loop is not None:
-                s.loop = loop_progress(progress.loop)
+            if snap.loop is not None:
+                s.loop = snap.loop
             if status != s.status:
                 s.status = status
                 self._log.update(s)

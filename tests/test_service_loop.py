@@ -196,3 +196,18 @@ def test_the_desk_accepts_a_loop_task_with_its_objects_waiting(tmp_path):
     logged = {s.task_id: s for _, s in TaskLog(tmp_path / "t.db").load()}
     assert logged["l1"].loop == first.loop
 
+
+def test_progress_publishes_when_what_a_supervisor_sees_of_the_loop_changes_and_only_then():
+    from handloop.service.progress import Progress
+
+    loop = ObjectLoop(taught=None)  # (the progress reads only the results)
+    for b in ("block_1", "block_2"):
+        loop.result(b)
+    progress = Progress(loop)
+    assert progress.read() and progress.last.loop == loop_progress(loop)  # the first read: every object waiting
+    assert not progress.read()  # nothing changed
+    loop.current, loop.result("block_1").status = "block_1", "moving"
+    assert progress.read() and progress.last.loop.current == "block_1" and progress.last.loop.objects[0].status == "moving"
+    loop.result("block_1").failures.append("pickup: the grasp closed on nothing")
+    assert progress.read() and progress.last.loop.objects[0].failures == ["pickup: the grasp closed on nothing"]
+    assert not progress.read()
