@@ -42,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             p.add_argument("--sink", default="", metavar="ID", help="sink container (default: the cell's only other one)")
             p.add_argument("--object", default="", metavar="ID", help="object to move (default: the cell's only one; a loop task, e.g. empty_crate: none or all)")
             p.add_argument("--priority", type=int, default=0, metavar="0-9", help="higher runs first (default 0)")
+            p.add_argument("--stack", choices=("never", "when_full", "always"),
+                           help="a loop task: set objects on top of those in the sink (two high): never (default), when_full "
+                                "(once no floor place is free), always (on top first)")
             p.add_argument("--id", metavar="TASK_ID", help="the task's id (default: a new random one); resubmitting it is safe")
             p.add_argument("--wait", action="store_true", help="follow the task until it ends; exit 0 only on success")
         elif action in ("cancel", "pause", "resume", "status"):
@@ -103,6 +106,8 @@ def _submit(sup, args: argparse.Namespace) -> int:
     try:
         request = m.TaskRequest(version=m.VERSION, task_id=args.id, kind=args.task or "", tree=args.tree or "",
                                 source=args.source, sink=args.sink, object=args.object, priority=args.priority)
+        if args.stack is not None:
+            request.stack = args.stack
         request = m.decode(m.TaskRequest, m.encode(request))  # the executive's own checks, before sending
     except m.MessageError as e:
         raise UsageError(f"--{m.field_of(e) or 'task'}: {e}") from None
@@ -170,7 +175,7 @@ def _newly_settled(before, now) -> list:
 
 def _settled(o) -> str:
     """One settled object of a loop task as a line."""
-    where = f", lies in {o.lies}" if o.status == "dropped" and o.lies else ""
+    where = f", lies in {o.lies}" if o.status == "dropped" and o.lies else (f", on {o.on}" if isinstance(o.on, str) else "")
     return f"{o.object} {o.status} after {o.attempts} attempt(s){where}" + (f": {o.reason}" if o.reason and o.status != "moved" else "")
 
 

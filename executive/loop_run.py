@@ -40,6 +40,10 @@ class LoopRun:
         """The run's services the loop nodes need (merge with the run's others, e.g. perception)."""
         return {OBJECTS: self.loop}
 
+    def stacked(self) -> dict[str, str]:
+        """Each object the loop moved onto another, and the one under it (what a judge of the run needs)."""
+        return {r.object: r.on for r in self.loop.results.values() if r.on and r.status == "moved"}
+
     @staticmethod
     def inputs(source: str, sink: str, skill: str, stack: str = "never") -> dict[str, str]:
         """The loop tree's blackboard inputs (its ``stack`` port only when stacking is asked for)."""

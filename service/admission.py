@@ -17,13 +17,14 @@ grasped (:func:`~handloop.skills.taught_object.taught_object`), and one that doe
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
 from handloop import trees
 from handloop.executive.object_frames import TaughtObject
 from handloop.executive.scene import Scene
+from handloop.executive.sink_places import STACK_LEVELS
 from handloop.executive.trees.checks import node_type
 from handloop.executive.trees.document import read_document
 from handloop.executive.trees.problems import TreeError
@@ -114,6 +115,8 @@ class Admitted:
     loop: LoopKind | None = None  # a loop task: what it repeats (``object`` is then ``all``)
     objects: tuple[str, ...] = ()  # a loop task: the objects its source holds in the cell's scene
     taught: TaughtObject | None = None  # a loop task: the skill's taught object, which it maps to every object
+    stack: str = "never"  # a loop task: its stacking in the sink
+    scene: Scene | None = None  # the run's view of the cell when not the cell's (a stacking loop's sink holds more)
 
 
 def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Skills, teach_in: bool,
@@ -138,6 +141,8 @@ def admit(request: TaskRequest, scene: Scene, catalog: TreeCatalog, library: Ski
         raise Rejected(field, f"tree {name!r} cannot be read: {e}") from None
     if is_loop or task_kind in loops:
         return _admit_loop(request, scene, tree, is_loop, task_kind, library, teach_in, loops)
+    if request.stacking != "never":
+        raise Rejected("stack", f"stacking is for loop tasks (here: {', '.join(sorted(loops)) or 'none'}); {name} moves one object")
     if request.object == ALL:
         raise Rejected("object", f"object {ALL!r} asks for a loop task, and {name} moves one object"
                                  f" (loop tasks here: {', '.join(sorted(loops)) or 'none'})")
@@ -196,7 +201,11 @@ def _admit_loop(request: TaskRequest, scene: Scene, tree: Path, is_loop: bool, t
         taught = taught_object(skill)
     except SkillError as e:  # e.g. learned before skills recorded their object's pose
         raise Rejected(field, str(e)) from None
-    return Admitted(kind.transfer, tree, source, sink, ALL, src_kind, snk_kind, str(skill.id), kind, objects, taught)
+    stack = request.stacking
+    # Stacked, the sink holds its floor's places (its capacity in the cell) that many objects high.
+    run_scene = None if stack == "never" else replace(scene, containers=[
+        replace(c, capacity=c.capacity * STACK_LEVELS) if c.id == sink else c for c in scene.containers])
+    return Admitted(kind.transfer, tree, source, sink, ALL, src_kind, snk_kind, str(skill.id), kind, objects, taught, stack, run_scene)
 
 
 def _sink(request: TaskRequest, containers: list[str], source: str) -> str:

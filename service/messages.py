@@ -32,6 +32,7 @@ Count = Annotated[int, Meta(ge=0, le=2**63 - 1)]
 Priority = Annotated[int, Meta(ge=0, le=9)]
 
 ALL = "all"  # a loop task's object: every object in the source
+Stack = Literal["never", "when_full", "always"]  # a loop task's stacking (executive.sink_places.STACK_MODES)
 
 Status = Literal["queued", "running", "paused", "succeeded", "failed", "cancelled", "teach_in_needed"]
 FINAL: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
@@ -48,6 +49,10 @@ class _Asked(Message, forbid_unknown_fields=True, kw_only=True):
     sink: Ident = ""
     object: Ident = ""
     priority: Priority = 0
+    # A loop task's stacking in the sink (as ``handloop demo --stack``): never side by side only,
+    # when_full on top of the objects there once no floor place is free, always on top first. Left
+    # out (never) of every message that does not ask for it, whose encoding stays what it was.
+    stack: Stack | UnsetType = UNSET
 
 
 class TaskRequest(_Asked, forbid_unknown_fields=True, kw_only=True):
@@ -68,7 +73,13 @@ class TaskRequest(_Asked, forbid_unknown_fields=True, kw_only=True):
 
     def content(self) -> dict:
         """What the request asks for (not how it was framed): compared for a repeated task id."""
-        return {f: getattr(self, f) for f in _Asked.__struct_fields__ if f != "version"}
+        asked = {f: getattr(self, f) for f in _Asked.__struct_fields__ if f != "version"}
+        return {**asked, "stack": self.stacking}
+
+    @property
+    def stacking(self) -> str:
+        """The stacking asked for (never when left out)."""
+        return "never" if self.stack is UNSET else self.stack
 
 
 class TaskReply(Message, forbid_unknown_fields=True, kw_only=True):
@@ -153,6 +164,7 @@ class ObjectState(Struct, forbid_unknown_fields=True, kw_only=True):
     lies: Ident = ""  # where it was last found: a container's id, gripper, table, outside, unknown (lost); "": not settled
     failures: Annotated[list[Note], Meta(max_length=4)] = []  # per failed attempt: the step and its unmet condition
     cycle_s: Annotated[float, Meta(ge=0.0, le=1e7)] | None = None  # chosen to settled, s (robot clock)
+    on: Ident | UnsetType = UNSET  # a stacking loop task: the object it was set on (left out when on the floor)
 
 
 class LoopProgress(Struct, forbid_unknown_fields=True, kw_only=True):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from msgspec import UNSET
 from py_trees.common import Status
 
 from handloop.executive.object_loop import ObjectLoop
@@ -83,7 +84,8 @@ def loop_progress(loop: ObjectLoop) -> m.LoopProgress:
     results = list(loop.results.values())[:m.MAX_LOOP_OBJECTS]
     objects = [m.ObjectState(object=r.object, status=r.status, attempts=min(r.attempts, 1000), place=r.place,
                              reason=r.reason[:500], cause=r.cause[:32], lies=r.lies or "", failures=[f[:500] for f in r.failures[:4]],
-                             cycle_s=None if r.t_chosen is None or r.t_done is None else round(max(r.t_done - r.t_chosen, 0.0), 3))
+                             cycle_s=None if r.t_chosen is None or r.t_done is None else round(max(r.t_done - r.t_chosen, 0.0), 3),
+                             on=r.on or UNSET)
                for r in results]
     return m.LoopProgress(current=loop.current or "", moved=sum(o.status == "moved" for o in objects),
                           left=sum(o.status not in m.SETTLED for o in objects), objects=objects, ended=(loop.ended or "")[:2000])

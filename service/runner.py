@@ -154,7 +154,7 @@ class TaskService:
         now = time.time()
         state = m.TaskState(version=m.VERSION, task_id=request.task_id, seq=0, stamp=now, status="queued",
                             kind=request.kind, tree=request.tree, source=admitted.source, sink=admitted.sink, object=admitted.object,
-                            priority=request.priority, accepted_at=now)
+                            priority=request.priority, stack=request.stack, accepted_at=now)
         if admitted.loop is not None:
             state.loop = loop_waiting(admitted.objects)
         with self._wake:
@@ -303,14 +303,14 @@ class TaskService:
         loop: LoopRun | None = None
         if admitted.taught is not None:  # the object loop as the run's objects service, as the sim's loop runs it
             loop = LoopRun.of(admitted.taught, segments, admitted.objects)
-            segments, inputs = loop.segments, LoopRun.inputs(admitted.source, admitted.sink, skill)
+            segments, inputs = loop.segments, LoopRun.inputs(admitted.source, admitted.sink, skill, admitted.stack)
         progress = Progress(loop.loop if loop is not None else None)
         clock = _RunClock(self._task_timeout)
         log_path = self._log_dir / f"{s.task_id}.jsonl" if self._log_dir is not None else None
         try:
             report = self._cell.run(admitted.tree, segments, inputs, services=loop.services if loop is not None else None,
-                                    timeout_s=None, log_path=log_path, on_start=progress.attach,
-                                    on_tick=lambda _: self._follow(task, progress, clock),
+                                    scene=admitted.scene, stacked=loop.stacked if loop is not None else None, timeout_s=None,
+                                    log_path=log_path, on_start=progress.attach, on_tick=lambda _: self._follow(task, progress, clock),
                                     cancel=lambda: self._cancel is not None or clock.over(),
                                     hold=lambda: self._paused)
         except RobotError as e:  # the robot went, or refused something outside a step

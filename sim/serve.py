@@ -32,6 +32,7 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 import zenoh
+from msgspec import UNSET
 
 from handloop.executive import geometry as g
 from handloop.executive.bridge import messages as m
@@ -141,7 +142,8 @@ class SimServer:
 
     def _judge(self, query: zenoh.Query, req: m.JudgeRequest) -> None:
         spans = [(s.t_start, s.t_end, s.name) for s in req.steps]
-        verdict = self._loop_verdict(spans) if self.task in LOOP_TASKS else self._verdict(spans)
+        stacked = {} if req.stacked is UNSET else dict(req.stacked)
+        verdict = self._loop_verdict(spans, stacked) if self.task in LOOP_TASKS else self._verdict(spans)
         payload = m.encode(verdict)
         with query:
             query.reply(query.key_expr, payload)
@@ -162,10 +164,15 @@ class SimServer:
             stamp=self.sim.time,
         )
 
-    def _loop_verdict(self, spans: list) -> m.Verdict:
-        """The judge of a loop task: every block at rest on the sink's floor, no contact a step does
-        not allow (a block standing in a container is no collision); no one block's pose."""
-        judged, found = judge_blocks(self.sim, self.scene, self.task, spans)
+    def _loop_verdict(self, spans: list, stacked: dict[str, str]) -> m.Verdict:
+        """The judge of a loop task: every block at rest on the sink's floor, or on the block the
+        loop says it ``stacked`` it on, no contact a step does not allow (a block standing in a
+        container, or on the block it was stacked on, is no collision); no one block's pose."""
+        unknown = sorted((set(stacked) | set(stacked.values())) - {b.id for b in self.scene.blocks})
+        if unknown:
+            return m.Verdict(version=m.VERSION, task=self.task, success=False, stamp=self.sim.time,
+                             reasons=[f"the judge request stacks {', '.join(unknown)[:200]}, which the scene does not hold"])
+        judged, found = judge_blocks(self.sim, self.scene, self.task, spans, stacked, frozenset(stacked))
         reasons = list(dict.fromkeys(r for why in judged.values() for r in why))  # (a box's open lid: once, not per block)
         reasons += [c.describe() for c in found]
         return m.Verdict(version=m.VERSION, task=self.task, success=not reasons, reasons=[r[:2000] for r in reasons][:100],

@@ -283,6 +283,27 @@ def test_a_supervisor_empties_a_crate_block_by_block_following_each_one(library,
         assert f"task e1: {obj} moved after 1 attempt(s)" in err or f"task e1: {obj} moved after 2 attempt(s)" in err
 
 
+def test_a_supervisor_asks_a_loop_to_stack_and_the_sim_judges_the_block_standing_on_the_other(library, tmp_path):
+    """empty_crate with two blocks and ``stack: always``: the second block is set on the first, and
+    the sim's judge, told which block stands on which, finds it at rest on it (and the first on the floor)."""
+    robot_port, port = free_port(), free_port()
+    cell = ("--objects", "2")
+    with _sim(robot_port, 1, "empty_crate", *cell), \
+            _serve(library, robot_port, port, str(tmp_path / "tasks.db"), "--scene", "empty_crate", "--config", "1", *cell) as serve, \
+            watching(port):
+        with _task(port, "submit", "--task", "empty_crate", "--stack", "always", "--id", "s1", "--wait", "--json", timeout=150) as submit:
+            out, err = submit.communicate(timeout=150)
+        stop(serve)
+    result = json.loads(out)
+    assert submit.returncode == 0, (result, err[-3000:])
+    assert result["result"] == "success" and result["judged"] and result["verdict_success"], result["verdict_reasons"]
+    objects = result["loop"]["objects"]
+    assert [o["status"] for o in objects] == ["moved", "moved"] and result["loop"]["ended"] == "empty(source) holds"
+    under, top = sorted(objects, key=lambda o: "on" in o)
+    assert "on" not in under and top["on"] == under["object"]  # the one set first lies on the floor, the other on it
+    assert f"task s1: {top['object']} moved after " in err and f", on {under['object']}" in err
+
+
 def test_a_loop_task_cancelled_mid_transfer_stops_the_arm_and_reports_the_block_under_way(library, tmp_path):
     robot_port, port = free_port(), free_port()
     cell = ("--objects", "2")

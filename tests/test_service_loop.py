@@ -211,3 +211,48 @@ def test_progress_publishes_when_what_a_supervisor_sees_of_the_loop_changes_and_
     loop.result("block_1").failures.append("pickup: the grasp closed on nothing")
     assert progress.read() and progress.last.loop.objects[0].failures == ["pickup: the grasp closed on nothing"]
     assert not progress.read()
+
+
+# --- stacking, as the demo's --stack -----------------------------------------------------------
+def test_a_loop_task_may_ask_for_stacking_and_its_run_sees_a_sink_that_holds_twice_its_floor():
+    from handloop.executive.sink_places import STACK_LEVELS
+
+    for stack in ("when_full", "always"):
+        ok = admit(loop_request(stack=stack), SCENE, TreeCatalog(), Library(), teach_in=False, loops=LOOPS)
+        assert ok.stack == stack and ok.scene.container("sink").capacity == SCENE.container("sink").capacity * STACK_LEVELS
+        assert ok.scene.container("source") == SCENE.container("source") and ok.scene.blocks == SCENE.blocks
+    plain = admit(loop_request(), SCENE, TreeCatalog(), Library(), teach_in=False, loops=LOOPS)
+    assert plain.stack == "never" and plain.scene is None  # the cell's own scene
+    explicit = admit(loop_request(stack="never"), SCENE, TreeCatalog(), Library(), teach_in=False, loops=LOOPS)
+    assert explicit.stack == "never" and explicit.scene is None
+
+
+def test_stacking_for_a_single_object_task_and_an_unknown_mode_are_refused_naming_the_field():
+    with pytest.raises(Rejected) as e:
+        admit(request(stack="always"), scene_for("crate_to_crate"), TreeCatalog(), Library(), teach_in=False, loops=LOOPS)
+    assert e.value.field == "stack" and str(e.value) == "stacking is for loop tasks (here: empty_box, empty_crate); crate_to_crate moves one object"
+    raw = msgspec.msgpack.encode({"version": 1, "task_id": "s1", "kind": "empty_crate", "stack": "sideways"})
+    with pytest.raises(m.MessageError) as bad:
+        m.decode(m.TaskRequest, raw)
+    assert str(bad.value) == "task request: Invalid enum value 'sideways' - at `$.stack`" and m.field_of(bad.value) == "stack"
+
+
+def test_the_stack_field_is_on_the_wire_only_when_asked_and_left_out_it_means_never():
+    from handloop.executive.sink_places import STACK_MODES
+
+    assert set(STACK_MODES) == {"never", "when_full", "always"}  # the protocol's modes are the loop's
+    assert "stack" not in msgspec.msgpack.decode(m.encode(loop_request()))  # version 1's encoding, unchanged
+    asked = m.decode(m.TaskRequest, m.encode(loop_request(stack="when_full")))
+    assert asked.stack == "when_full" and asked.stacking == "when_full"
+    assert loop_request().content() == loop_request(stack="never").content() != loop_request(stack="always").content()
+
+
+def test_a_resubmitted_loop_task_with_other_stacking_is_refused_naming_stack(tmp_path):
+    svc = TaskService("r1", SCENE, cell=lambda: None, library=Library, log=TaskLog(tmp_path / "t.db"), publish=Published(), loops=LOOPS)
+    first = svc.submit(loop_request("s1", stack="always"))
+    assert first.accepted
+    assert svc.submit(loop_request("s1", stack="always")).duplicate
+    again = svc.submit(loop_request("s1"))
+    assert not again.accepted and again.field == "stack" and "stack was 'always', now 'never'" in again.reason
+    states = [s for _, s in TaskLog(tmp_path / "t.db").load()]
+    assert states[0].stack == "always"  # every state repeats what was asked

@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Annotated, Literal, TypeVar
 
 import msgspec
-from msgspec import Meta, Struct
+from msgspec import UNSET, Meta, Struct, UnsetType
 
 VERSION = 1
 
@@ -204,6 +204,9 @@ class JudgeRequest(Message, forbid_unknown_fields=True, kw_only=True):
     command: CommandId
     steps: Annotated[list[StepSpan], Meta(max_length=1000)] = []
     settle_s: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.3  # let the block come to rest first
+    # A loop task that stacked: each block it set on another, and the block under it (judged
+    # standing on it). Left out of every other request, whose encoding stays what it was.
+    stacked: Annotated[dict[Name, Name], Meta(max_length=64)] | UnsetType = UNSET
 
 
 class Collision(Struct, forbid_unknown_fields=True, kw_only=True):

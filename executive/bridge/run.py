@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import zenoh
@@ -114,16 +115,18 @@ class RemoteCell:
 
     def run(self, tree: str | Path, segments: SegmentProvider, inputs: dict[str, str], *, log_path: str | Path | None = None,
             timeout_s: float | None = 180.0, connect_timeout: float = 20.0, watch: bool = False, services: dict | None = None,
-            **hooks) -> RemoteReport:
+            scene: Scene | None = None, stacked: Callable[[], dict[str, str]] | None = None, **hooks) -> RemoteReport:
         """Tick ``tree`` against the robot (:func:`~handloop.executive.task.run_task`, ``hooks`` are its
         ``on_tick``, ``on_start``, ``cancel``, ``hold``); then ask the robot to judge the run (not a
         cancelled one: there is nothing to judge). ``services``: the run's own, besides the cell's
-        (a loop tree's object loop, :class:`~handloop.executive.loop_run.LoopRun`)."""
-        report = run_task(tree, self.robot, self.clock, self.sensors, segments, WorldStepPlanner(speed=self.speed), scene=self.scene,
+        (a loop tree's object loop, :class:`~handloop.executive.loop_run.LoopRun`); ``scene``: the
+        run's view of the cell, if not the cell's (a stacking loop's sink holds more); ``stacked``:
+        after the run, each block a loop set on another and the one under it, for the judge."""
+        report = run_task(tree, self.robot, self.clock, self.sensors, segments, WorldStepPlanner(speed=self.speed), scene=scene or self.scene,
                           inputs=inputs, services={**self.services(connect_timeout), **(services or {})}, containers_known=self.camera is None,
                           rate_hz=RATE_HZ, timeout_s=timeout_s, log_path=log_path, watch=watch, plan=self.plan, **hooks)
         judge = self.robot.lost is None and not report.cancelled
-        verdict = _ask_judge(self.session, self.robot, report.records) if judge else None
+        verdict = _ask_judge(self.session, self.robot, report.records, stacked() if stacked else {}) if judge else None
         return RemoteReport(self.name, report, verdict, _bridge_figures(self.robot))
 
     def stop_if_moving(self) -> None:
@@ -156,16 +159,21 @@ def run_remote(session: zenoh.Session, robot_name: str, task: str, scene: Scene,
         cell.close()
 
 
-def _ask_judge(session: zenoh.Session, robot: ZenohRobot, records: list[StepRecord]) -> m.Verdict | None:
+def _ask_judge(session: zenoh.Session, robot: ZenohRobot, records: list[StepRecord],
+               stacked: dict[str, str]) -> m.Verdict | None:
     """The sim's verdict on the run (None from a robot that does not judge). The records are on
     the robot's clock already (:class:`RobotClock`), the one the judge's contact log keeps."""
     spans = [m.StepSpan(name=r.name[:128], t_start=max(r.t_start, 0.0), t_end=max(r.t_end, 0.0)) for r in records]
-    return ask_judge(session, robot.name, f"{robot.executive_id}-judge", spans)
+    return ask_judge(session, robot.name, f"{robot.executive_id}-judge", spans, stacked)
 
 
-def ask_judge(session: zenoh.Session, robot_name: str, command: str, spans: list[m.StepSpan]) -> m.Verdict | None:
-    """Ask the sim serving ``robot_name`` to judge the task now (None from a robot that does not judge)."""
+def ask_judge(session: zenoh.Session, robot_name: str, command: str, spans: list[m.StepSpan],
+              stacked: dict[str, str] | None = None) -> m.Verdict | None:
+    """Ask the sim serving ``robot_name`` to judge the task now (None from a robot that does not judge);
+    ``stacked``: the blocks a loop set on others (each with the one under it)."""
     request = m.JudgeRequest(version=m.VERSION, command=command, steps=spans[:1000])
+    if stacked:
+        request.stacked = dict(list(stacked.items())[:64])
     for reply in session.get(Keys(robot_name).sim_judge, payload=m.encode(request), timeout=JUDGE_TIMEOUT):
         if reply.ok is not None:
             try:
