@@ -8,7 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from handloop.cli import options
+from handloop.executive.geometry import planar_of
 from handloop.cli.learn import rule_dict
 from handloop.skills.library import SkillLibrary
 from handloop.skills.rules import MotionPrimitive, Skill
@@ -72,6 +75,7 @@ def _show(args: argparse.Namespace) -> int:
     print(sk.describe())
     print(f"  objects: {sk.task.object_id} {tuple(sk.task.object_size)} from {sk.task.source_id} to {sk.task.sink_id}")
     print(f"  learned {p.learned_at} from {p.demo_path} (sha256 {p.demo_sha256[:12]}), {p.segmentation} segmentation")
+    print(f"  taught object: {_taught_pose(sk)}")
     if sk.variant == "segmented":
         print("  groups: " + "; ".join(f"Pi_{g} = {' + '.join(s) if s else '-'}" for g, s in sk.groups().items()))
     print(f"  {'rule':<12} {'frame':<6} {'t_start':>8} {'t_end':>8}  parts")
@@ -82,6 +86,16 @@ def _show(args: argparse.Namespace) -> int:
         )
         print(f"  {r.step:<12} {r.frame:<6} {r.t_start:>7.2f}s {r.t_end:>7.2f}s  {parts}")
     return 0
+
+
+def _taught_pose(sk: Skill) -> str:
+    """Where the skill's demonstration grasped its object, for a line of ``skills show``."""
+    tp = sk.taught_pose
+    if tp is None:
+        return "not recorded (an object loop cannot repeat this skill; teach it again)"
+    x, y, yaw = planar_of(tp.T_source_object)
+    return (f"grasped at x {x * 1000:.1f} y {y * 1000:.1f} z {tp.T_source_object[2, 3] * 1000:.1f} mm, yaw {np.degrees(yaw):.1f} deg"
+            f" in the source ({tp.seen_by or 'seen by ?'})")
 
 
 def _export(args: argparse.Namespace) -> int:

@@ -73,8 +73,10 @@ def test_skills_list_show_export_remove(tmp_path: Path, files):
     assert code == 0 and "crate_to_crate" in out and "segmented" in out and "unsegmented" in out
     code, out, _ = _cli("skills", "show", "1", "--library", str(db))
     assert code == 0 and "Pi_pick = approach + pickup" in out and "pickup.1 grasp 40 mm" in out
+    assert "taught object: not recorded (an object loop cannot repeat this skill" in out  # (a demonstration without object_pose)
     code, out, _ = _cli("skills", "show", "1", "--library", str(db), "--json")
     shown = json.loads(out)
+    assert shown["taught_pose"] is None
     assert [r["frame"] for r in shown["rules"]] == ["source", "source", "world", "sink", "sink", "world"]
     target = tmp_path / "skill.json"
     code, _, err = _cli("skills", "export", "1", "--out", str(target), "--library", str(db))

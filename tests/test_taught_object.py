@@ -3,11 +3,14 @@ read by every object loop; a skill (or a library) from before says clearly what 
 
 from __future__ import annotations
 
+import contextlib
+import io
 import sqlite3
 
 import numpy as np
 import pytest
 
+from handloop.cli import main
 from handloop.executive import geometry as g
 from handloop.skills.demonstration import Demonstration, DemonstrationError, ObjectPoses
 from handloop.skills.learn import learn
@@ -46,6 +49,11 @@ def test_the_object_pose_goes_from_the_demonstration_file_through_learning_and_t
     # The grasp yaw is the hand's against the object as it stood, 20 deg turned here.
     approach = skill.rule("approach").goal
     assert taught.grasp_yaw == pytest.approx(g.planar_of(approach)[2] - np.radians(20.0))
+    # skills show says where it was grasped.
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["skills", "show", str(sid), "--library", str(tmp_path / "skills.db")]) == 0
+    assert "taught object: grasped at x 12.0 y -20.0 z 20.0 mm, yaw 20.0 deg in the source (sim truth)" in out.getvalue()
     # The export (and a skill served over zenoh, sent as the export) carries it too.
     again = Skill.from_dict(skill.to_dict())
     assert np.allclose(again.taught_pose.T_source_object, pose.T_source_object)
