@@ -91,11 +91,11 @@ class StandInCell:
     def wait_ready(self, timeout):
         pass
 
-    def run(self, tree, segments, inputs, **hooks) -> RemoteReport:
+    def run(self, tree, segments, inputs, *, scene=None, stacked=None, **hooks) -> RemoteReport:
         self.runs += 1
         hooks.pop("log_path", None)
         report = run_task(tree, self.robot, self.wall, _sensors(self.cell, self.wall), self.cell.segments, self.cell.planner,
-                          scene=self.cell.scene, inputs={**inputs, "skill": "s1"}, rate_hz=50.0, **hooks)
+                          scene=scene or self.cell.scene, inputs={**inputs, "skill": "s1"}, rate_hz=50.0, **hooks)
         return RemoteReport("standin", report, None, {})
 
     def stop_if_moving(self):
