@@ -53,7 +53,7 @@ def test_a_turned_block_near_the_open_lid_is_held_slid_and_moved(tmp_path):
     skill = learn_file(demo).skill
     teaching = scene_for("box_to_box", 1)
     block = teaching.block(BLOCK)
-    taught = taught_object(skill, block.T_container(teaching.container(SOURCE)), block.size)
+    taught = taught_object(skill)  # where the demonstration grasped its block, as the skill records
     base = objects_scene(1, 1, 0, "empty_box")
     scene = Scene(base.containers, [BlockSpec("block_1", size=block.size, inside=SOURCE, offset=NEAR_THE_BACK)],
                   base.table, base.camera)
