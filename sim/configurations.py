@@ -262,7 +262,8 @@ def random_offsets(source: ContainerSpec, fp: GraspFootprint, n: int, rng: np.ra
     grid's spacing keeps usable: so every seed gives ``n`` blocks, up to the number of slots.
     Taken out in the reverse order each block finds its room again, and taking a block out never
     takes room from another, so any order that always takes a block the fingers fit around
-    empties the crate.
+    empties the crate. Only the fingers are checked: in a box the hand lying along it may meet
+    the open lid where they fit (docs/objects.md, "Under an open lid").
     """
     grid = slots(source, fp)
     if n > len(grid):
