@@ -27,6 +27,15 @@ What it does not find is weighed against what the world knows:
 
 The object loop observes at the start of every cycle and after every recovery, so each transfer
 starts from a fresh picture.
+
+The camera looks down from above the robot, so the arm can stand between it and what a picture
+is to show. Where the perception service gives its camera model, the node knows the arm's
+silhouette in the picture from the joints (:mod:`executive.perception.arm_view`) and says what
+it covers: a block not seen where the arm covers where the world last knew it, or a container
+whose markers it covers, is reported with that reason (still not located: never guessed), and a
+block located where the arm touches its marker is rejected (an arm edge across a marker can move
+its corners). :class:`ViewClear` is the condition a tree asks before a picture: the arm covers
+nothing of source and sink (``trees/empty_box.xml``: else SafeMove first).
 """
 
 from __future__ import annotations
@@ -40,6 +49,8 @@ from py_trees.common import Status
 from handloop.executive import geometry as g
 from handloop.executive import causes
 from handloop.executive.context import Context, StepRecord
+from handloop.executive.perception.arm_view import ArmSilhouette, arm_view, container_inside, in_world, top_face
+from handloop.executive.perception.camera import CameraModel
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 
 STACKED_Z = 0.01  # m: a block this close to one block height above another stands on it
@@ -78,18 +89,19 @@ class Observe(py_trees.behaviour.Behaviour):
         super().__init__(name=args.name or "Observe")
         self.ports = args.ports
         self.ctx: Context = args.context
+        self.silhouette: ArmSilhouette | None = None  # the arm in the last picture, when the camera's model is known
         self.objects_located: int | None = None  # by the last tick, when the run locates objects
         self.notes: list[str] = []  # by the last tick: objects lost, or hidden under others
 
     def _wanted(self) -> list[str]:
-        names: list[Any] = [p.get() for k, p in self.ports.items() if k in ("source", "sink")]
-        return [n for n in names if n]
+        return _wanted(self.ports)
 
     def update(self) -> Status:
         locator: Locator | None = self.ctx.services.get("perception")
         if locator is None:
             self.feedback_message = "observe: ground truth (no camera configured)"
             return Status.SUCCESS
+        self.silhouette = silhouette(self.ctx)
         estimates = {e.id: e for e in locator.locate()}
         world = self.ctx.world
         problems, kept = [], []
@@ -103,7 +115,8 @@ class Observe(py_trees.behaviour.Behaviour):
                 continue
             if e is None or e.status != "located" or e.pose is None:
                 world.set_located(cid, False)
-                problems.append(f"{cid} {e.status.replace('_', ' ') if e else 'not seen'}" + (f" ({e.reason})" if e and e.reason else ""))
+                problems.append(f"{cid} {e.status.replace('_', ' ') if e else 'not seen'}" + (f" ({e.reason})" if e and e.reason else "")
+                                + _covered(container_cover(self.ctx, self.silhouette, cid)))
                 continue
             if not np.all(np.isfinite(e.pose)):  # a broken estimate must not move a container
                 world.set_located(cid, False)
@@ -140,10 +153,15 @@ class Observe(py_trees.behaviour.Behaviour):
         estimates = [e for e in locator.locate(located) if e.id in world.blocks and e.id != world.robot.holding]
         seen: dict[str, np.ndarray] = {}
         problems, self.notes = [], []
+        sil = self.silhouette
         for e in estimates:
             T = e.T_world
             if e.status == "located" and T is not None and not np.all(np.isfinite(T)):
                 problems.append(f"{e.id} rejected (pose is not finite)")
+            elif e.status == "located" and T is not None and sil is not None \
+                    and (cover := sil.cover(top_face(world.blocks[e.id].size, T))):
+                # An arm edge across a marker can move its corners: what the arm touches in the picture is not trusted.
+                problems.append(f"{e.id} rejected ({cover.describe('its marker')} in the picture)")
             elif e.status == "located" and T is not None:
                 seen[e.id] = T
         for e in estimates:
@@ -160,12 +178,73 @@ class Observe(py_trees.behaviour.Behaviour):
             elif e.status == "not_seen" and (lid := _under_lid(world, e.id)) is not None:
                 self.notes.append(f"{e.id} hidden under the lid of {lid}")
             else:
+                where = None if sil is None or e.id not in world.blocks else sil.cover(top_face(world.blocks[e.id].size,
+                                                                                                 world.blocks[e.id].T_world))
                 problems.append(f"{e.id} {e.status.replace('_', ' ')}" + (f" ({e.reason})" if e.reason else "")
-                                + _out_of_view(world, e.id))
+                                + _out_of_view(world, e.id) + _covered(where and where.describe("where it was last known")))
         for bid, T in seen.items():
             world.locate_block(bid, T)
         self.objects_located = None if problems else len(seen)
         return problems
+
+
+class ViewClear(py_trees.behaviour.Behaviour):
+    """SUCCESS when the arm covers nothing of source and sink in the camera's picture (their insides and
+    their markers, where the world knows them), or when the run has no camera; FAILURE naming what it covers."""
+
+    def __init__(self, args: NodeArgs) -> None:
+        super().__init__(name=args.name or "ViewClear")
+        self.ports = args.ports
+        self.ctx: Context = args.context
+
+    def update(self) -> Status:
+        sil = silhouette(self.ctx)
+        if sil is None:
+            self.feedback_message = "view clear: no camera to keep clear"
+            return Status.SUCCESS
+        covered = [c for cid in _wanted(self.ports) if (c := container_cover(self.ctx, sil, cid))]
+        self.feedback_message = ("view clear does not hold: " + "; ".join(covered) + " in the camera's picture") if covered \
+            else "view clear: the arm covers nothing of " + " and ".join(_wanted(self.ports)) + " in the camera's picture"
+        return Status.FAILURE if covered else Status.SUCCESS
+
+
+def _wanted(ports) -> list[str]:
+    """The container ids a node's ``source`` and ``sink`` ports name."""
+    names: list[Any] = [p.get() for k, p in ports.items() if k in ("source", "sink")]
+    return [n for n in names if n]
+
+
+def silhouette(ctx: Context) -> ArmSilhouette | None:
+    """The arm in the picture the run's camera would take now, from the joints and the gripper's opening
+    (None: the perception service gives no camera model, e.g. a stand-in that only answers)."""
+    locator = ctx.services.get("perception")
+    camera = getattr(locator, "camera", None)
+    if not isinstance(camera, CameraModel):
+        return None
+    robot = ctx.world.robot
+    return arm_view(ctx.world.robot_model).silhouette(camera, robot.q, robot.gripper_width)
+
+
+def container_cover(ctx: Context, sil: ArmSilhouette | None, cid: str) -> str:
+    """What of container ``cid`` (where the world knows it) the arm covers in the picture: its inside
+    and its markers, as a sentence part ("" when nothing)."""
+    if sil is None:
+        return ""
+    c = ctx.world.containers[cid]
+    inside = sil.cover(container_inside(c.spec, c.T_world))
+    registry = getattr(ctx.services.get("perception"), "registry", None)
+    markers = [(m.id, sil.cover(in_world(m.corners(), c.T_world))) for m in (registry.of(cid) if registry else [])]
+    markers = [(i, m) for i, m in markers if m]
+    if not inside and not markers:
+        return ""
+    links = dict.fromkeys(n for cover in [inside, *(m for _, m in markers)] for n in cover.links)
+    what = ([f"{inside.share} of {cid}'s inside"] if inside else []) + (
+        [f"its marker{'s' * (len(markers) > 1)} {', '.join(str(i) for i, _ in markers)}"] if markers else [])
+    return f"the arm ({', '.join(links)}) covers {' and '.join(what)}"
+
+
+def _covered(cover: str | None) -> str:
+    return f"; {cover} in the picture" if cover else ""
 
 
 def _under(world, bid: str, T: np.ndarray, seen: Mapping[str, np.ndarray], up: int) -> str | None:
@@ -204,4 +283,5 @@ def _out_of_view(world, bid: str) -> str:
 def observe_models() -> list[NodeModel]:
     ports = (Port("source", str, required=False, default="{source}", description="id of the source container to locate"),
              Port("sink", str, required=False, default="{sink}", description="id of the sink container to locate"))
-    return [NodeModel("Observe", "Action", Observe, ports, Observe.__doc__ or "")]
+    return [NodeModel("Observe", "Action", Observe, ports, Observe.__doc__ or ""),
+            NodeModel("ViewClear", "Condition", ViewClear, ports, ViewClear.__doc__ or "")]
