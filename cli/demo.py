@@ -82,8 +82,10 @@ def run(args: argparse.Namespace) -> int:
         if args.video or args.unsegmented:
             raise UsageError(f"--task {args.task} runs without video, with segmented skills only")
         return objects_demo.run(args, configs, SkillLibrary(args.library))
-    if args.layout_seed is not None:
-        raise UsageError(f"--layout-seed places the blocks of a loop task ({', '.join(LOOP_TASKS)}), not of {args.task}")
+    loop_only = [name for name, given in (("--objects", args.objects is not None), ("--layout-seed", args.layout_seed is not None),
+                                          ("--stack", args.stack != "never"), ("--small-sink", args.small_sink)) if given]
+    if loop_only:
+        raise UsageError(f"{', '.join(loop_only)}: only for a loop task ({', '.join(LOOP_TASKS)}), not for {args.task}")
     tasks = TASKS if args.task == "all" else (args.task,)
     library = SkillLibrary(args.library)
     results = {task: _demo_task(task, configs, library, args) for task in tasks}

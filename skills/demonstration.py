@@ -423,7 +423,7 @@ class DemonstrationRecorder:
         )
 
 
-def gaussian_smooth(y: Array, width: float) -> Array:
+def gaussian_smooth(y: np.ndarray, width: float) -> np.ndarray:
     """``y`` (N, d) smoothed along its first axis by a Gaussian of ``width`` samples (sigma).
 
     The ends are padded with the end values, so a recording that starts or ends at rest keeps

@@ -11,7 +11,7 @@ from handloop.executive.bridge import messages as m
 from handloop.executive.bridge.client import status_of
 from handloop.executive.robot import NO_COMMAND, Action, RobotStatus
 
-ALL = list(m.MAX_BYTES)
+ALL = [cls for cls in m.MAX_BYTES if cls.__module__ == m.__name__]  # not the kinds other protocols register
 
 
 def _status(command: str = "c-1", phase: str = "running") -> m.CommandStatus:
