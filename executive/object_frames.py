@@ -26,8 +26,9 @@ most of the way before the block is over the lip (docs/dmp.md: 95 % of a start o
 after 37 % of the segment).
 
 A block looks the same turned by its symmetry (90 degrees for a square footprint, 180 for an
-oblong one), so "the object's pose now" is any of those turns; :func:`grasp_yaws` lists them
-nearest the taught one first, and the next-object choice takes the first whose fingers fit.
+oblong one), so "the object's pose now" is any of those turns; :func:`grasp_yaws` lists them all,
+the least turn of the hand from the taught grasp first, and the loop takes the first whose fingers
+fit and whose transfer plans (:mod:`executive.transfer_choice`).
 """
 
 from __future__ import annotations
@@ -88,14 +89,26 @@ def _wrap(a: float) -> float:
 
 
 def grasp_yaws(taught: TaughtObject, yaw_now: float) -> list[float]:
-    """The object's equivalent yaws now (in the source frame, rad), the least turn from the taught
-    object's yaw first, then the next; a half turn of the hand would only wind up the wrist."""
+    """The object's equivalent yaws now (in the source frame, rad): every turn of its symmetry,
+    ordered by the turn of the hand from the taught grasp each costs, least first (as far either
+    way: in the order of the turns). The planner has the last word on each (joint limits, walls):
+    a slanted approach turned by a half turn comes in from the other side."""
     taught_yaw = g.planar_of(taught.T_source_object)[2]
     s = taught.symmetry
     turns = [_wrap(yaw_now + k * s - taught_yaw) for k in range(int(round(2 * np.pi / s)))]
-    ranked = sorted(turns, key=abs)
-    out = [ranked[0]] + [t for t in ranked[1:] if abs(_wrap(t - ranked[0])) < np.pi - 1e-6][:1]
-    return [taught_yaw + t for t in out]
+    return [taught_yaw + t for t in sorted(turns, key=abs)]
+
+
+def pick_turn(taught: TaughtObject, yaw: float) -> float:
+    """How far (rad, wrapped) the pick frame at grasp yaw ``yaw`` turns the taught pick: the hand's
+    turn from the taught grasp."""
+    return _wrap(yaw - g.planar_of(taught.T_source_object)[2])
+
+
+def place_turn(taught: TaughtObject, T_sink_place: np.ndarray) -> float:
+    """How far (rad, wrapped) the place frame of a place at ``T_sink_place`` turns the taught
+    placedown: the hand's turn from the taught release."""
+    return _wrap(g.planar_of(T_sink_place)[2] - g.planar_of(taught.T_sink_object)[2])
 
 
 def equivalent_yaw(taught: TaughtObject, yaw_now: float, wanted: float) -> float:

@@ -7,15 +7,17 @@ drive it, all reading and writing one :class:`ObjectLoop` (the context's ``servi
 
 - ``NextObject`` chooses the next object o_j and writes it to its ``object`` port: of the objects
   in the source (not given up on), nearest the source's entry (the middle of its front edge)
-  first, the first one the open fingers fit around (:mod:`executive.grasp_footprint`, at one of
-  its symmetric grasp yaws) and whose approach and pickup plan (reachable, collision-free). Its feedback
-  gives the choice and why the nearer ones were passed over. It fails when there is no next
-  object: the source is empty, or none of the objects left can be picked (each is then given up
-  on, with its reason).
-- ``FreePlace`` chooses the object's place in the sink (:mod:`executive.sink_places`): a free
+  first, the first one whose transfer plans (:mod:`executive.transfer_choice`): at one of its
+  symmetric grasp turns the open fingers fit around it (:mod:`executive.grasp_footprint`) and its
+  approach and pickup plan (reachable, collision-free), and from there move, placedown and leave
+  plan into a free place of the sink at one of the place's turns. Its feedback gives the choice
+  and why the nearer ones were passed over. It fails when there is no next object: the source is
+  empty, or none of the objects left can be picked (each is then given up on, with its reason) or
+  moved to any free place.
+- ``FreePlace`` gives the object the place chosen with it (:mod:`executive.sink_places`): a free
   place of the floor's grid, or, when its ``stack`` port asks for it, on top of an object lying
   there, and only one the object's transfer into plans (:mod:`executive.place_check`); it
-  fails when no place is free or none can be reached: the sink is full.
+  fails when no place is free or every free one is refused by what is at it: the sink is full.
 - ``SkipObject`` gives up on the current object after its transfer failed twice, recording the
   failure, so the loop goes on with the next one.
 - ``LoopDone`` ends the loop: SUCCESS when it ended because the source is empty, the objects
@@ -39,16 +41,15 @@ from py_trees.common import Status
 
 from handloop.executive import causes
 from handloop.executive import geometry as g
-from handloop.executive.context import Context
-from handloop.executive.grasp_footprint import GraspFootprint, grasp_blocked
-from handloop.executive.grasp_slide import slides
-from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, grasp_yaws, step_frames
+from handloop.executive.context import Context, StepRecord
+from handloop.executive.grasp_footprint import GraspFootprint
+from handloop.executive.object_frames import OBJECTS, Assignment, TaughtObject, pick_turn
+from handloop.executive.place_check import PICK, PLACE
 from handloop.executive.registry import NodeArgs, NodeModel, Port
 from handloop.executive.rules import Roles
 from handloop.executive.segment import Frames, GripperAction, Part, SegmentProvider
-from handloop.executive.place_check import PlaceCheck
-from handloop.executive.sink_places import (STACK_MODES, Place, far_to_near, free_places, outline_in, place_taken, places,
-                                            stack_places)
+from handloop.executive.sink_places import STACK_MODES, Place, places
+from handloop.executive.transfer_choice import Choice, NoChoice, SinkRefusals, choose, sink_offer, stack_mode
 from handloop.executive.trail import Trail
 
 
@@ -67,6 +68,8 @@ class ObjectResult:
     t_done: float | None = None
     place: int | None = None
     on: str | None = None  # the object it was set on (stacking)
+    grasp_turn: float | None = None  # deg: the hand's turn from the taught grasp at the chosen grasp
+    place_turn: float | None = None  # deg: the place's turn from the sink's grid (by the object's symmetry)
     reason: str = ""
     cause: str = ""  # the reason's cause, one of executive.causes.CAUSES ("" when nothing failed)
     lies: str | None = None  # where it was last found: a container's id, "gripper", "table", "outside", "unknown" (lost)
@@ -76,7 +79,7 @@ class ObjectResult:
     def as_dict(self) -> dict:
         cycle = None if self.t_chosen is None or self.t_done is None else round(self.t_done - self.t_chosen, 3)
         return {"object": self.object, "status": self.status, "attempts": self.attempts, "place": self.place,
-                "on": self.on, "t_chosen": None if self.t_chosen is None else round(self.t_chosen, 3),
+                "on": self.on, "grasp_turn": self.grasp_turn, "place_turn": self.place_turn, "t_chosen": None if self.t_chosen is None else round(self.t_chosen, 3),
                 "cycle_s": cycle, "reason": self.reason, "cause": self.cause, "lies": self.lies, "failures": list(self.failures),
                 "recovery": list(self.recovery)}
 
@@ -91,6 +94,7 @@ class ObjectLoop:
     ended: str | None = None  # why the loop ended, once NextObject or FreePlace found it done
     current: str | None = None
     trail: Trail = field(default_factory=Trail)  # the way the current attempt came (executive.trail)
+    choice: Choice | None = None  # NextObject's choice of grasp turn and place, for FreePlace to give
 
     @property
     def footprint(self) -> GraspFootprint:
@@ -123,6 +127,24 @@ class ObjectLoop:
         release = self.taught.release_yaw
         grasp_to_object = -self.taught.grasp_yaw
         return places(inner, self.sink_footprint, release, grasp_to_object)
+
+    def give_grasp(self, obj: str, yaw: float, slide: float = 0.0) -> None:
+        """``obj`` is grasped at yaw ``yaw`` (in the source frame), held ``slide`` along the pads
+        (:mod:`executive.grasp_slide`): its assignment and its result."""
+        a = self.assignments.get(obj)
+        self.assignments[obj] = Assignment(obj, yaw, a.T_sink_place if a is not None else None, slide)
+        self.result(obj).grasp_turn = round(float(np.degrees(pick_turn(self.taught, yaw))), 1)
+
+    def give_place(self, world, sink: str, obj: str, place: Place) -> None:
+        """``obj`` goes to ``place`` of ``sink``: its assignment, its result, and the room the gripper
+        setting it down on a stack takes above the sink's walls."""
+        self.assignments[obj].T_sink_place = place.T_sink()
+        if place.on:  # the gripper setting it down there is in the sink, if above its walls
+            c = world.containers[sink]
+            c.above = max(c.above, place.z + self.taught.size[2] - c.spec.inner[2])
+        r = self.result(obj)
+        r.place, r.on = place.index, place.on
+        r.place_turn = round(float(np.degrees(np.arctan2(np.sin(place.turn), np.cos(place.turn)))), 1)
 
     def close_current(self, ctx: Context, sink: str | None) -> None:
         """Settle the result of the object in hand: moved when the sink holds it now."""
@@ -226,7 +248,12 @@ def _entry_distance(world, source: str, obj: str) -> float:
 
 
 class NextObject(_LoopNode):
-    """Chooses the next object o_j in the source: not blocked, its approach and pickup planned, nearest the entry."""
+    """Chooses the next object o_j in the source, nearest the entry first: the first whose fingers fit
+    at one of its grasp turns and whose transfer plans at it, into a free place of the sink at one of
+    the place's turns (:mod:`executive.transfer_choice`); FreePlace then gives that place.
+
+    ``stack``: as FreePlace's (which places the sink offers).
+    """
 
     def __init__(self, args: NodeArgs) -> None:
         super().__init__(args, "NextObject")
@@ -236,6 +263,7 @@ class NextObject(_LoopNode):
         world = self.ctx.world
         world.container(source)  # a KeyError, failing the node with its reason, if it is not there
         loop.close_current(self.ctx, sink)
+        loop.choice = None
         for b in world.blocks:
             loop.result(b)
         given_up = loop.given_up()
@@ -244,105 +272,53 @@ class NextObject(_LoopNode):
             loop.ended = f"{empty.statement} holds" + (f" (given up on: {', '.join(sorted(given_up))})" if given_up else "")
             return self._fail(loop.ended)
         candidates = sorted(world.containers[source].contents - given_up, key=lambda o: _entry_distance(world, source, o))
-        passed: list[str] = []
+        stack = stack_mode(self._port("stack"))
+        offer = sink_offer(world, loop, sink, stack) if sink in world.containers and stack is not None else None
+        refusals = SinkRefusals()
+        passed: list[NoChoice] = []
         for obj in candidates:
-            why, yaw, slide = pickable(self.ctx, loop, Roles(source, sink, obj), self._port("skill"))
-            if why is None:
-                loop.assignments[obj] = Assignment(obj, yaw, slide=slide)
-                loop.current = obj
-                r = loop.result(obj)
-                r.status, r.t_chosen = "moving", r.t_chosen if r.t_chosen is not None else self.ctx.clock.now()
-                self.ports["object"].set(obj)
-                note = f"; passed over {'; '.join(passed)}" if passed else ""
-                self.feedback_message = (f"{self.name}: {obj}, nearest the entry of the {len(candidates)} left in {source} "
-                                         f"that can be picked (grasp yaw {np.degrees(yaw):.0f} deg"
-                                         + (f", held {slide * 1e3:+.0f} mm along the pads" if slide else "") + f"){note}")
-                return Status.SUCCESS
-            passed.append(f"{obj}: {why}")
-        for item in passed:
-            obj, why = item.split(": ", 1)
+            chosen = choose(self.ctx, loop, Roles(source, sink, obj), self._port("skill"), offer, refusals)
+            if isinstance(chosen, NoChoice):
+                passed.append(chosen)
+                continue
+            loop.assignments.pop(obj, None)
+            loop.give_grasp(obj, chosen.yaw, chosen.slide)
+            loop.current, loop.choice = obj, chosen
             r = loop.result(obj)
-            r.status, r.reason = "not pickable", why
-        loop.ended = f"no object left in {source} can be picked ({'; '.join(passed)})"
+            r.status, r.t_chosen = "moving", r.t_chosen if r.t_chosen is not None else self.ctx.clock.now()
+            self.ports["object"].set(obj)
+            turn = np.degrees(pick_turn(loop.taught, chosen.yaw))
+            notes = [f"passed over {'; '.join(f'{p.object}: {p.why}' for p in passed)}"] if passed else []
+            notes += [f"grasp turns passed over: {'; '.join(chosen.turns_passed)}"] if chosen.turns_passed else []
+            self.feedback_message = (f"{self.name}: {obj}, nearest the entry of the {len(candidates)} left in {source} "
+                                     f"that can be {'picked' if offer is None or not offer.free else 'moved'} "
+                                     f"(grasp yaw {np.degrees(chosen.yaw):.0f} deg, {turn:.0f} deg from the taught grasp"
+                                     + (f", held {chosen.slide * 1e3:+.0f} mm along the pads" if chosen.slide else "")
+                                     + ")" + "".join(f"; {n}" for n in notes))
+            return Status.SUCCESS
+        for p in passed:
+            r = loop.result(p.object)
+            r.status, r.reason = ("waiting" if p.picks else "not pickable"), p.why
+        if any(p.picks for p in passed):  # each could be picked; no free place could be joined to it
+            loop.ended = f"no object left in {source} can be moved to a free place of {sink} (" + "; ".join(
+                f"{p.object}: {p.why}" for p in passed) + ")"
+        else:
+            loop.ended = f"no object left in {source} can be picked ({'; '.join(f'{p.object}: {p.why}' for p in passed)})"
         return self._fail(loop.ended)
 
 
-def pickable(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str) -> tuple[str | None, float, float]:
-    """(None, grasp yaw, slide) for the first of ``roles.object``'s symmetric grasp yaws whose fingers
-    fit in the source and whose pick plans from where the robot is (:func:`_pick_plans`: approach and
-    pickup), held as taught or, in a top-entry source where that does not plan, slid along the
-    pads (:mod:`executive.grasp_slide`); else (why not, 0, 0)."""
-    world = ctx.world
-    source, obj = roles.source, roles.object
-    c = world.containers[source]
-    T_source_world = g.inverse(c.T_world)
-    fp = loop.footprint
-    others = {b: outline_in(T_source_world, world.blocks[b].T_world, fp) for b in c.contents if b != obj}
-    x, y, yaw_now = g.planar_of(T_source_world @ world.blocks[obj].T_world)
-    floor_half = (c.spec.inner[0] / 2, c.spec.inner[1] / 2)
-    reasons = []
-    for yaw in grasp_yaws(loop.taught, yaw_now):
-        hand = yaw + loop.taught.grasp_yaw
-        # Held off its pads' centre (executive.grasp_slide) only where the centred grasp does not plan.
-        for slide in slides(loop.taught.size, loop.taught.grasp_yaw) if c.spec.kind_entry.entry == "above" else (0.0,):
-            at = f"at {np.degrees(yaw):.0f} deg" + (f", slid {slide * 1e3:+.0f} mm" if slide else "")
-            dx, dy = slide * np.cos(hand), slide * np.sin(hand)
-            blocked = grasp_blocked(fp, (x + dx, y + dy, hand), floor_half, others)
-            if blocked:
-                reasons.append(f"{at} {blocked}")
-                if not slide:
-                    break  # the fingers do not fit around it as taught: it is not held slid either
-                continue
-            planned = _pick_plans(ctx, loop, roles, skill, yaw, slide)
-            if planned is None:
-                return None, yaw, slide
-            reasons.append(f"{at} not reachable: {planned}")
-    return "; ".join(reasons), 0.0, 0.0
-
-
-def _pick_plans(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, yaw: float, slide: float = 0.0) -> str | None:
-    """None when the pick of ``roles.object`` at grasp yaw ``yaw``, held ``slide`` along the pads,
-    plans from where the robot is, else why not.
-
-    The pick is approach, then pickup from where approach ends (the object riding in the hand), as
-    the steps will plan them (:class:`executive.place_check.PlaceCheck`): an approach that plans
-    says nothing about the way out, which in a shelf passes the lip and the board with the object
-    held. A planner that cannot plan from a predicted state (a test double) is asked for the
-    approach alone.
-    """
-    if ctx.planner is None or ctx.segments is None:
-        return None
-    obj = roles.object
-    before = loop.assignments.get(obj)
-    loop.assignments[obj] = Assignment(obj, yaw, before.T_sink_place if before is not None else None, slide)
-    try:
-        check = PlaceCheck(ctx, roles, skill)
-        if check.active:
-            return check.pick()
-        frames = step_frames(ctx, "approach", roles)
-        parts = ctx.segments.parts(skill, "approach", frames, ctx.world.robot.T_world_tcp)
-        def plan():
-            return ctx.planner.plan_step("approach", parts, ctx.world.robot.q, ctx.world, roles)
-
-        ctx.plan_now(plan)
-    except Exception as e:  # any refusal means: not this object, not now
-        return str(e) or type(e).__name__
-    finally:
-        if before is None:
-            loop.assignments.pop(obj, None)
-        else:
-            loop.assignments[obj] = before
-    return None
-
-
 class FreePlace(_LoopNode):
-    """Chooses the place in the sink where the current object goes; fails when the sink is full.
+    """Gives the current object its place in the sink; fails when the sink is full.
+
+    The place is the one NextObject chose with the object's grasp turn, while nothing has moved
+    since; else it is chosen here the same way (:mod:`executive.transfer_choice`): the first free
+    place, at the first of its turns, that the object's transfer into plans, at the first of the
+    object's grasp turns that has one (the grasp turn may change with it).
 
     ``stack``: never (default) side by side on the floor only; when_full on top of the objects
     lying there once no floor place is free; always on top first, on the floor when no top is free.
-    With stacking, places are tried far to near from the robot's base. A place is given only when
-    the object's transfer into it plans (:mod:`executive.place_check`); one that does not is
-    passed over with its reason, and when none plans the sink is full for this object.
+    With stacking, places are tried far to near from the robot's base. A place that does not plan
+    is passed over with its reason; when none plans, by what is at each place, the sink is full.
     """
 
     def __init__(self, args: NodeArgs) -> None:
@@ -350,63 +326,37 @@ class FreePlace(_LoopNode):
 
     def tick_loop(self, loop: ObjectLoop) -> Status:
         sink, obj = self._port("sink"), self._port("object")
-        stack = self._port("stack") or "never"
-        if stack not in STACK_MODES:
-            return self._fail(f"port stack is {stack!r}; expected one of {', '.join(STACK_MODES)}")
+        stack = stack_mode(self._port("stack"))
+        if stack is None:
+            return self._fail(f"port stack is {self._port('stack')!r}; expected one of {', '.join(STACK_MODES)}")
         world = self.ctx.world
         world.container(sink)  # a KeyError, failing the node with its reason, if it is not there
         a = loop.assignment(obj)
         if a is None:
             return self._fail(f"no object chosen (object is {obj!r})")
-        c = world.containers[sink]
-        fp = loop.sink_footprint
-        T_sink_world = g.inverse(c.T_world)
-        lying = {b: outline_in(T_sink_world, world.blocks[b].T_world, fp) for b in c.contents}
-        grid = loop.places(c.spec.inner)
-        full = world.is_full(sink)
-        floor = [] if full else free_places(grid, fp, lying)
-        tops = [] if full or stack == "never" else stack_places(
-            grid, {b: T_sink_world @ world.blocks[b].T_world for b in c.contents}, loop.taught.size,
-            c.spec.floor_z, loop.taught.symmetry)
-        if stack != "never":  # no stack between the arm and the place it reaches for
-            floor, tops = far_to_near(floor, c.T_world), far_to_near(tops, c.T_world)
-        free = tops + floor if stack == "always" else floor + tops
-        if not free:
-            taken = {p.index: place_taken(p, fp, lying) for p in grid}
-            return self._full(loop, obj, f"full({sink}) holds: {full.detail}" if full else
-                              f"full({sink}) holds: no free place of {len(grid)} "
-                              f"({', '.join(f'{i} by {o}' for i, o in taken.items() if o)})"
-                              + ("" if stack == "never" else ", and no object there to stack on"))
-        place, passed, note = self._first_that_plans(a, free)
-        if place is None:
-            return self._full(loop, obj, f"full({sink}) holds for {obj}: none of the {len(free)} free places "
-                                         f"can be reached ({'; '.join(passed)})")
-        a.T_sink_place = place.T_sink()
-        if place.on:  # the gripper setting it down there is in the sink, if above its walls
-            c.above = max(c.above, place.z + loop.taught.size[2] - c.spec.inner[2])
-        r = loop.result(obj)
-        r.place, r.on = place.index, place.on
-        self.feedback_message = (f"{self.name}: {obj} goes to {place.describe()}, {len(floor)} of {len(grid)} floor places free"
-                                 + (f", {len(tops)} tops to stack on" if stack != "never" else "")
-                                 + (f"; passed over {'; '.join(passed)}" if passed else "") + note)
+        offer = sink_offer(world, loop, sink, stack)
+        if offer.full:
+            return self._full(loop, obj, offer.full)
+        chosen = loop.choice
+        if chosen is None or not chosen.stands(world, obj, stack):
+            chosen = choose(self.ctx, loop, Roles(self._port("source"), sink, obj), self._port("skill"), offer)
+        loop.choice = None
+        if isinstance(chosen, NoChoice) and chosen.picks:  # not the sink's fault, but nowhere to go from here
+            return self._full(loop, obj, f"no free place of {sink} can be reached from {obj}'s pick at any of its "
+                                         f"grasp turns ({chosen.why})")
+        if isinstance(chosen, Choice) and chosen.full:
+            return self._full(loop, obj, chosen.full)
+        place, note = (chosen.place, "") if isinstance(chosen, Choice) else (None, f" (places not checked: {chosen.why})")
+        if place is None:  # not checked: the transfer's own steps will fail, retry or give the object up
+            place = offer.free[0]
+        if isinstance(chosen, Choice):
+            loop.give_grasp(obj, chosen.yaw, chosen.slide)
+        loop.give_place(world, sink, obj, place)
+        self.feedback_message = (f"{self.name}: {obj} goes to {place.describe()}, {len(offer.floor)} of {len(offer.grid)} "
+                                 f"floor places free" + (f", {len(offer.tops)} tops to stack on" if stack != "never" else "")
+                                 + (f"; passed over {'; '.join(chosen.passed)}" if isinstance(chosen, Choice) and chosen.passed
+                                    else "") + note)
         return Status.SUCCESS
-
-    def _first_that_plans(self, a: Assignment, free: list[Place]) -> tuple[Place | None, list[str], str]:
-        """The first of ``free`` whose move, placedown and leave plan, the places passed over (with
-        why), and a note when the places could not be checked (the pick itself does not plan)."""
-        check = PlaceCheck(self.ctx, Roles(self._port("source"), self._port("sink"), a.object), self._port("skill"))
-        unplanned = check.pick()
-        if unplanned is not None:  # not the places' fault: the transfer's steps will fail, retry or give up
-            return free[0], [], f" (places not checked: {unplanned})"
-        passed: list[str] = []
-        for place in free:
-            a.T_sink_place = place.T_sink()
-            why = check.refusal()
-            if why is None:
-                return place, passed, ""
-            passed.append(f"{place.describe()}: {why}")
-        a.T_sink_place = None
-        return None, passed, ""
 
     def _full(self, loop: ObjectLoop, obj: str, why: str) -> Status:
         """The loop ends: the sink is full (for ``obj``, which stays where it is)."""
@@ -454,6 +404,37 @@ class LoopDone(_LoopNode):
         return self._fail("the loop broke off: " + (failed[-1].reason if failed else "a cycle failed"))
 
 
+STACK_PORT = Port("stack", str, "input", False, "{stack}",
+                  f"stacking: {', '.join(STACK_MODES)} (unset: never; on top of another object only when asked)")
+
+
+def retry_choice(ctx: Context, loop: ObjectLoop, roles: Roles, skill: str, stack: object,
+                 refused: StepRecord | None = None) -> Choice | NoChoice:
+    """The object's grasp turn and place chosen again where it lies now (after a failed attempt), as
+    NextObject chooses them; a choice is applied to its assignment and result.
+
+    ``refused``: the failed step's record. When the planner refused it before it moved (a predicted
+    collision, out of reach), the attempt's grasp turn (a pick step's) or place at its turn (a place
+    step's) is not chosen again: planned from where the robot really was, it did not plan, whatever
+    the choice predicted (a held object a fraction of a millimetre off its predicted grasp, against
+    a clearance met by a tenth of a millimetre).
+    """
+    mode = stack_mode(stack) or "never"
+    refusals, turn = SinkRefusals(), None
+    r = loop.result(roles.object)
+    if refused is not None and refused.cause in (causes.PREDICTED_COLLISION, causes.UNREACHABLE):
+        if refused.name in PICK and r.grasp_turn is not None:
+            turn = (r.grasp_turn, refused.reason)
+        elif refused.name in PLACE and r.place is not None:
+            refusals.refuse(r.place, r.place_turn or 0.0, refused.reason)
+    chosen = choose(ctx, loop, roles, skill, sink_offer(ctx.world, loop, roles.sink, mode), refusals, turn)
+    if isinstance(chosen, Choice) and not chosen.full:
+        loop.give_grasp(roles.object, chosen.yaw, chosen.slide)
+        if chosen.place is not None:
+            loop.give_place(ctx.world, roles.sink, roles.object, chosen.place)
+    return chosen
+
+
 def object_loop_models() -> list[NodeModel]:
     """Node models of the object loop, for the registry and Groot2."""
     src = Port("source", str, "input", True, "{source}", "id of the source container (O)")
@@ -461,10 +442,9 @@ def object_loop_models() -> list[NodeModel]:
     obj_in = Port("object", str, "input", True, "{object}", "id of the object o_j being moved")
     obj_out = Port("object", str, "output", True, "{object}", "the chosen object o_j")
     skill = Port("skill", str, "input", True, "{skill}", "id of the learned skill (its rules are planned)")
-    stack = Port("stack", str, "input", False, "{stack}",
-                 f"stacking: {', '.join(STACK_MODES)} (unset: never; on top of another object only when asked)")
+    stack = STACK_PORT
     return [
-        NodeModel("NextObject", "Action", NextObject, (src, snk, obj_out, skill), NextObject.__doc__ or ""),
+        NodeModel("NextObject", "Action", NextObject, (src, snk, obj_out, skill, stack), NextObject.__doc__ or ""),
         NodeModel("FreePlace", "Action", FreePlace, (src, snk, obj_in, skill, stack), FreePlace.__doc__ or ""),
         NodeModel("SkipObject", "Action", SkipObject, (obj_in,), SkipObject.__doc__ or ""),
         NodeModel("LoopDone", "Action", LoopDone, (snk,), LoopDone.__doc__ or ""),

@@ -20,10 +20,12 @@ do (a skill library need not be thread-safe).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
+from handloop.executive import causes
 from handloop.executive.context import Context
 from handloop.executive.object_frames import step_frames
 from handloop.executive.rules import Roles
@@ -42,6 +44,19 @@ class ChainPlanner(Protocol):
     def scene_of(self, world: Any) -> Any: ...
 
     def fk(self, q: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Refused:
+    """Why a chain of rules does not plan: the ``step`` refused, ``why`` (beginning with the step),
+    and its ``cause`` (:mod:`executive.causes`: a predicted collision, unreachable, ...)."""
+
+    step: str
+    why: str
+    cause: str
+
+    def __str__(self) -> str:
+        return self.why
 
 
 def chains(planner: Any) -> bool:
@@ -78,18 +93,18 @@ class PlaceCheck:
             return None
         world = self.ctx.world
         state = (np.asarray(world.robot.q, float).copy(), self.planner.scene_of(world))
-        why, state = self._chain(PICK, state)
-        self._picked = state if why is None else None
-        return why
+        refused, state = self._chain(PICK, state)
+        self._picked = state if refused is None else None
+        return None if refused is None else refused.why
 
-    def refusal(self) -> str | None:
+    def refusal(self) -> Refused | None:
         """Why move, placedown and leave into the assigned place do not plan (None: they do, or
         nothing is checked)."""
         if self.planner is None or self._picked is None:
             return None
         return self._chain(PLACE, self._picked)[0]
 
-    def _chain(self, steps: tuple[str, ...], state: tuple[np.ndarray, Any]) -> tuple[str | None, tuple[np.ndarray, Any]]:
+    def _chain(self, steps: tuple[str, ...], state: tuple[np.ndarray, Any]) -> tuple[Refused | None, tuple[np.ndarray, Any]]:
         """Plan ``steps`` in order from ``state`` (joints, planning scene); (why not, end state)."""
         planner, ctx = self.planner, self.ctx
         assert planner is not None and ctx.segments is not None
@@ -104,6 +119,6 @@ class PlaceCheck:
                 plan = ctx.plan_now(job)
             except Exception as e:  # any refusal means: not this place
                 why = str(e) or type(e).__name__
-                return (why if why.startswith(f"{step}:") else f"{step}: {why}"), state
+                return Refused(step, why if why.startswith(f"{step}:") else f"{step}: {why}", causes.of_planning(e)), state
             q, scene = np.asarray(plan.q_end, float), plan.scene
         return None, (q, scene)

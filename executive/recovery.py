@@ -40,7 +40,8 @@ from py_trees.common import Status
 from handloop.executive import causes
 from handloop.executive import geometry as g
 from handloop.executive.context import StepRecord
-from handloop.executive.object_loop import LoopNode, ObjectLoop, ObjectResult, attempts, lies, pickable
+from handloop.executive.object_loop import STACK_PORT, LoopNode, ObjectLoop, ObjectResult, attempts, lies, retry_choice
+from handloop.executive.transfer_choice import NoChoice
 from handloop.executive.registry import NodeModel
 from handloop.executive.rules import RECOVERY_RULES, Roles
 from handloop.executive.segment import Frames, GripperAction, Part
@@ -154,13 +155,15 @@ class ObjectGone(LoopNode):
         r.failures.append(f"attempt {r.attempts}: {failure}")
         r.lies = where = lies(world, obj)
         if where == source:
-            why, yaw, slide = pickable(ctx, loop, Roles(source, sink, obj), self._port("skill"))
-            if why is None:
-                loop.assignments[obj].yaw, loop.assignments[obj].slide = yaw, slide
-                r.recovery.append(f"still in {source}: its grasp chosen again where it lies now ({np.degrees(yaw):.0f} deg)")
-                self.feedback_message = f"{self.name}: {obj} lies in {source} again; retried from there"
-                return Status.FAILURE
-            return self._settle(loop, r, "not pickable", f"{failure}; then, where it lies now in {source}: {why}", cause)
+            chosen = retry_choice(ctx, loop, Roles(source, sink, obj), self._port("skill"), self._port("stack"), failed)
+            if isinstance(chosen, NoChoice):  # not pickable now, or picked it could go to no free place
+                status = "skipped" if chosen.picks else "not pickable"
+                return self._settle(loop, r, status, f"{failure}; then, where it lies now in {source}: {chosen.why}", cause)
+            if chosen.full:
+                return self._settle(loop, r, "skipped", f"{failure}; then {chosen.full}", cause)
+            r.recovery.append(f"still in {source}: its grasp chosen again where it lies now ({np.degrees(chosen.yaw):.0f} deg)")
+            self.feedback_message = f"{self.name}: {obj} lies in {source} again; retried from there"
+            return Status.FAILURE
         if where == sink and failed is not None and failed.name == "leave" and self._at_place(loop, sink, obj):
             return self._settle(loop, r, "moved", "")  # let go at its place; what failed came after
         T = world.blocks[obj].T_world
@@ -202,4 +205,4 @@ RECOVERY_STEPS: dict[str, type[StepNode]] = {cls.rule.step: cls for cls in (PutB
 def recovery_models() -> list[NodeModel]:
     """Node models of the recovery, for the registry and Groot2."""
     return [*(step_model(cls) for cls in RECOVERY_STEPS.values()),
-            NodeModel("ObjectGone", "Action", ObjectGone, role_ports(), ObjectGone.__doc__ or "")]
+            NodeModel("ObjectGone", "Action", ObjectGone, (*role_ports(), STACK_PORT), ObjectGone.__doc__ or "")]

@@ -28,7 +28,7 @@ it is wider than the fingers' room) is for the planner to say (:mod:`executive.p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -61,15 +61,24 @@ class Place:
     grasp_yaw: float
     z: float = 0.0  # how far above the floor the object's underside goes: the top of what it is set on
     on: str | None = None  # the object it is set on (stacking), None on the floor
+    turn: float = 0.0  # rad: how far the place is turned from the grid's (by the object's symmetry)
 
     def T_sink(self) -> np.ndarray:
         """The object's pose in the sink frame: planar, raised by ``z`` (the frames keep the taught
         height above it)."""
         return g.planar(self.x, self.y, self.yaw, self.z)
 
+    def turned(self, by: float) -> Place:
+        """The same place with the object and the hand turned by ``by`` (rad) about its centre:
+        under the object's symmetry the object ends at the same footprint, the hand comes in
+        from another side."""
+        return replace(self, yaw=self.yaw + by, grasp_yaw=self.grasp_yaw + by, turn=self.turn + by)
+
     def describe(self) -> str:
         where = f"on {self.on}, {self.z * 100:.1f} cm up" if self.on else "on the floor"
-        return f"place {self.index} at ({self.x * 100:.1f}, {self.y * 100:.1f}) cm {where}"
+        deg = float(np.degrees(np.arctan2(np.sin(self.turn), np.cos(self.turn))))
+        turned = f", turned {deg:.0f} deg" if abs(deg) > 0.5 else ""
+        return f"place {self.index} at ({self.x * 100:.1f}, {self.y * 100:.1f}) cm {where}{turned}"
 
 
 def _positions(half: float, keep: float, pitch: float, spread: bool = False) -> np.ndarray:
@@ -127,14 +136,22 @@ def places(inner: tuple[float, float, float], fp: GraspFootprint, taught_grasp_y
     return best
 
 
+def place_turns(place: Place, symmetry: float) -> list[Place]:
+    """``place`` at every turn of the object's ``symmetry`` (rad), as the grid has it first."""
+    return [place.turned(k * symmetry) for k in range(int(round(2 * np.pi / symmetry)))]
+
+
 def outline_in(T_frame_world: np.ndarray, T_world_object: np.ndarray, fp: GraspFootprint) -> np.ndarray:
     """An object's outline (4, 2) on the floor of a container, in that container's frame."""
     x, y, yaw = g.planar_of(T_frame_world @ T_world_object)
     return fp.block(x, y, yaw)
 
 
-def place_taken(place: Place, fp: GraspFootprint, lying: dict[str, np.ndarray], margin: float = MARGIN) -> str | None:
-    """Which object lying in the sink (id -> outline in the sink frame) takes ``place``, or None.
+def place_taken(place: Place, fp: GraspFootprint, lying: dict[str, np.ndarray], margin: float = MARGIN,
+                floor_half: tuple[float, float] = (np.inf, np.inf)) -> str | None:
+    """Which object lying in the sink (id -> outline in the sink frame) takes ``place``, or None
+    (or "a wall" when ``floor_half`` is given and the fingers would touch one: the grid keeps them
+    off the walls at its own yaw, a place turned by 90 deg need not).
 
     The grid spaces neighbours exactly ``margin`` apart, and ``margin`` holds :data:`SETTLE` for
     the block that is still to settle. What lies there has settled already (it is observed where
@@ -150,7 +167,7 @@ def place_taken(place: Place, fp: GraspFootprint, lying: dict[str, np.ndarray], 
     for oid, outline in lying.items():
         if not g.convex_apart(block, outline, margin):
             return oid
-    hit = grasp_blocked(fp, (place.x, place.y, place.grasp_yaw), (np.inf, np.inf), lying, margin - SETTLE)
+    hit = grasp_blocked(fp, (place.x, place.y, place.grasp_yaw), floor_half, lying, margin - SETTLE)
     return hit.removeprefix("a finger would touch ") if hit else None
 
 

@@ -16,6 +16,7 @@ from py_trees.common import Status
 
 from handloop.executive import geometry as g
 from handloop.executive.context import Context, StepPlan
+from handloop.executive.motion.planner import PlanningError
 from handloop.executive.object_frames import OBJECTS, Assignment
 from handloop.executive.object_loop import FreePlace
 from handloop.executive.place_check import PICK, PLACE, chains
@@ -59,22 +60,23 @@ class HandPlanner(LinePlanner):
             across, along = abs(d @ T_end[:3, 0]), abs(d @ T_end[:3, 1])
             top_above_hand = T[2, 3] + 0.02 - (T_end[2, 3] + HAND_ABOVE_TCP)
             if top_above_hand > -CLEARANCE and across < HAND_HALF[0] + 0.02 + CLEARANCE and along < HAND_HALF[1] + 0.02 + CLEARANCE:
-                raise RuntimeError(f"{step}: collision between panda_hand and {b} at the end of {step}")
+                raise PlanningError(step, step, "collision", f"{step}: collision between panda_hand and {b} at the end of {step}")
         plan.q_end, plan.scene = q_of(T_end), scene
         return plan
 
 
 class Refusing(HandPlanner):
-    """A hand planner that refuses every plan of one step, with a reason."""
+    """A hand planner that refuses every plan of one step, with a reason (of a planning error of
+    ``kind`` when given: "collision", "unreachable", ...)."""
 
-    def __init__(self, step: str, why: str) -> None:
+    def __init__(self, step: str, why: str, kind: str | None = None) -> None:
         super().__init__()
-        self.step, self.why = step, why
+        self.step, self.why, self.kind = step, why, kind
 
     def plan_from(self, step, parts, q_start, scene, roles) -> StepPlan:
         if step == self.step:
             self.chained.append(step)
-            raise RuntimeError(self.why)
+            raise RuntimeError(self.why) if self.kind is None else PlanningError(step, step, self.kind, self.why)
         return super().plan_from(step, parts, q_start, scene, roles)
 
 
@@ -117,8 +119,10 @@ def test_a_place_beside_a_stack_the_hand_cannot_reach_is_passed_over_with_its_re
             in node.feedback_message)
     a = cell.loop.assignment("block_1")
     assert np.allclose(a.T_sink_place, places(INNER, FP, 0.0, 0.0)[3].T_sink())
-    # The pick is planned once, then move, placedown and leave per place tried.
-    assert planner.chained == [*PICK, "move", "placedown", *PLACE]
+    # The pick is planned once, then move, placedown and leave per place tried: place 0 as the
+    # grid has it and turned by a half turn (turned by 90 deg its fingers would be over the wall).
+    assert planner.chained == [*PICK, "move", "placedown", "move", "placedown", *PLACE]
+    assert "place 0 at (10.4, -4.6) cm on the floor, turned 180 deg: placedown: collision" in node.feedback_message
 
 
 def test_a_place_beside_a_single_block_is_given_as_before():
@@ -133,12 +137,15 @@ def test_a_place_beside_a_single_block_is_given_as_before():
 
 def test_when_no_place_can_be_reached_the_sink_is_full_for_the_object_with_the_reasons():
     cell = _cell()
-    node, _ = _node(cell, Refusing("placedown", "placedown: sample 3 of placedown: IK: out of reach"), stack="never")
+    why = "placedown: sample 3 of placedown: collision between block_1 and crate_b/wall_back"
+    node, _ = _node(cell, Refusing("placedown", why, "collision"), stack="never")
     node.tick_once()
     assert node.status == Status.FAILURE
     ended = cell.loop.ended
-    assert ended.startswith("full(crate_b) holds for block_1: none of the 10 free places can be reached (place 0 at")
-    assert ended.count("placedown: sample 3 of placedown: IK: out of reach") == 10
+    # Refused by a collision at the place, at every turn of every place: the sink is full, whatever the grasp.
+    assert ended.startswith("full(crate_b) holds for block_1: none of the 10 free places can be reached at any of "
+                            "its turns (place 0 at")
+    assert all(f"place {i} at" in ended for i in range(10)) and ended.count(why) >= 20  # each place at 2 turns or more
     assert node.feedback_message == f"FreePlace: {ended}"
     assert cell.loop.result("block_1").status == "waiting" and cell.loop.current is None
     assert cell.loop.assignment("block_1").T_sink_place is None  # no place was given
@@ -150,7 +157,7 @@ def test_a_pick_that_does_not_plan_leaves_the_place_unchecked_for_the_steps_to_f
     node, _ = _node(cell, planner)
     node.tick_once()
     assert node.status == Status.SUCCESS
-    assert "(places not checked: pickup: collision between panda_leftfinger and crate_a/wall_left)" in node.feedback_message
+    assert "(places not checked: at 0 deg not reachable: pickup: collision between panda_leftfinger and crate_a/wall_left" in node.feedback_message
     assert "move" not in planner.chained and cell.loop.ended is None
 
 

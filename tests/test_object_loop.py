@@ -428,9 +428,11 @@ def test_frames_map_the_taught_grasp_to_the_chosen_object_and_place():
 
 
 def test_symmetric_grasp_yaws_are_the_least_turn_first():
-    assert np.degrees(grasp_yaws(TAUGHT, np.radians(80.0))) == pytest.approx([-10.0, 80.0])
+    # Every turn of the symmetry, the half turn too (a slanted approach turned comes in from the
+    # other side); the planner judges each (tests/test_object_turns.py).
+    assert np.degrees(grasp_yaws(TAUGHT, np.radians(80.0))) == pytest.approx([-10.0, 80.0, -100.0, 170.0])
     oblong = replace(TAUGHT, size=(0.06, 0.04, 0.04))
-    assert np.degrees(grasp_yaws(oblong, np.radians(170.0))) == pytest.approx([-10.0])
+    assert np.degrees(grasp_yaws(oblong, np.radians(170.0))) == pytest.approx([-10.0, 170.0])
 
 
 def test_sink_places_fit_the_fingers_and_skip_taken_ones():

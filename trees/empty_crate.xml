@@ -5,8 +5,9 @@
   I(.) while the sink has room).
 
   One taught transfer (crate_to_crate) is replayed for every object, object-relative: NextObject
-  chooses the next object o_j (not blocked, reachable, nearest the source's entry) and writes it
-  to {object}; FreePlace gives it a free place in the sink. A transfer that fails is followed by
+  chooses the next object o_j (not blocked, reachable, nearest the source's entry), with the
+  symmetric turn of its grasp and the free place (at a turn) its transfer plans into, and writes
+  it to {object}; FreePlace gives it that place in the sink. A transfer that fails is followed by
   the subtree Recover (docs/objects.md, executive/recovery.py): if the object is still held,
   PutBack sets it down where it was picked (the way since the grasp backwards, open on the
   source floor, approach backwards); Retreat opens the empty hand and takes it out of a container
@@ -18,7 +19,8 @@
   Every cycle begins with Observe (with the camera: the containers and every object located
   afresh, so each transfer starts from a new picture; with ground truth it does nothing) and ends
   with SafeMove, the paper's safe transition back to the source. The loop ends
-  when NextObject finds no next object (empty(source), or nothing left can be picked) or
+  when NextObject finds no next object (empty(source), or nothing left can be picked or brought
+  to a free place) or
   FreePlace finds the sink full; LoopDone then succeeds with the reason, and fails only when a
   cycle broke off otherwise (e.g. SafeMove could not start).
 
