@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from handloop.sim.configurations import BLOCK, SOURCE, objects_scene, scene_for
+from handloop.sim.configurations import objects_scene
 from handloop.sim.object_session import empty_source
 from handloop.sim.teacher import teach
 from handloop.skills.learn import learn_file
@@ -25,9 +25,7 @@ def slanted_skill(tmp_path_factory):
     demo = tmp_path_factory.mktemp("slant") / "crate.json"
     teach("crate_to_crate", config=1, seed=0, out=demo, style="fast_tremor")
     skill = learn_file(demo).skill
-    teaching = scene_for("crate_to_crate", 1)
-    block = teaching.block(BLOCK)
-    return skill, taught_object(skill, block.T_container(teaching.container(SOURCE)), block.size)
+    return skill, taught_object(skill)
 
 
 def test_a_block_next_to_the_front_wall_is_picked_at_the_turn_that_comes_in_from_the_other_side(slanted_skill):
