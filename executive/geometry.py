@@ -43,6 +43,11 @@ def planar_of(T: Array) -> tuple[float, float, float]:
     return float(T[0, 3]), float(T[1, 3]), float(np.arctan2(T[1, 0], T[0, 0]))
 
 
+def wrap(a: float) -> float:
+    """The angle ``a`` (rad) in (-pi, pi]."""
+    return float(np.arctan2(np.sin(a), np.cos(a)))
+
+
 def inverse(T: Array) -> Array:
     """Inverse of a rigid transform (cheaper and exacter than ``np.linalg.inv``)."""
     Ti = np.eye(4)

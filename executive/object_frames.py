@@ -84,10 +84,6 @@ def planar(T: np.ndarray) -> np.ndarray:
     return g.planar(*g.planar_of(T))
 
 
-def _wrap(a: float) -> float:
-    return float(np.arctan2(np.sin(a), np.cos(a)))
-
-
 def grasp_yaws(taught: TaughtObject, yaw_now: float) -> list[float]:
     """The object's equivalent yaws now (in the source frame, rad): every turn of its symmetry,
     ordered by the turn of the hand from the taught grasp each costs, least first (as far either
@@ -95,20 +91,20 @@ def grasp_yaws(taught: TaughtObject, yaw_now: float) -> list[float]:
     a slanted approach turned by a half turn comes in from the other side."""
     taught_yaw = g.planar_of(taught.T_source_object)[2]
     s = taught.symmetry
-    turns = [_wrap(yaw_now + k * s - taught_yaw) for k in range(int(round(2 * np.pi / s)))]
+    turns = [g.wrap(yaw_now + k * s - taught_yaw) for k in range(int(round(2 * np.pi / s)))]
     return [taught_yaw + t for t in sorted(turns, key=abs)]
 
 
 def pick_turn(taught: TaughtObject, yaw: float) -> float:
     """How far (rad, wrapped) the pick frame at grasp yaw ``yaw`` turns the taught pick: the hand's
     turn from the taught grasp."""
-    return _wrap(yaw - g.planar_of(taught.T_source_object)[2])
+    return g.wrap(yaw - g.planar_of(taught.T_source_object)[2])
 
 
 def place_turn(taught: TaughtObject, T_sink_place: np.ndarray) -> float:
     """How far (rad, wrapped) the place frame of a place at ``T_sink_place`` turns the taught
     placedown: the hand's turn from the taught release."""
-    return _wrap(g.planar_of(T_sink_place)[2] - g.planar_of(taught.T_sink_object)[2])
+    return g.wrap(g.planar_of(T_sink_place)[2] - g.planar_of(taught.T_sink_object)[2])
 
 
 def equivalent_yaw(taught: TaughtObject, yaw_now: float, wanted: float) -> float:

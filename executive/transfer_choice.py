@@ -135,12 +135,8 @@ def place_order(offer: SinkOffer, loop: TransferLoop, yaw: float) -> list[Place]
     for place in offer.free:
         turned = [p for p in place_turns(place, symmetry_of(fp.size))
                   if not p.turn or p.on or place_taken(p, fp, offer.lying, floor_half=offer.floor_half) is None]
-        out += sorted(turned, key=lambda p: abs(_wrap(place_turn(taught, p.T_sink()) - turn)))
+        out += sorted(turned, key=lambda p: abs(g.wrap(place_turn(taught, p.T_sink()) - turn)))
     return out
-
-
-def _wrap(a: float) -> float:
-    return float(np.arctan2(np.sin(a), np.cos(a)))
 
 
 class SinkRefusals:
@@ -193,7 +189,7 @@ class Choice:
         if self.made is None or obj != self.object or stack != self.stack:
             return False
         q, poses = self.made
-        now = snapshot(world)
+        now = robot_and_objects(world)
         return (bool(np.allclose(q, now[0], atol=SAME)) and poses.keys() == now[1].keys()
                 and all(np.allclose(T, now[1][b], atol=SAME) for b, T in poses.items()))
 
@@ -208,7 +204,7 @@ class NoChoice:
     picks: bool
 
 
-def snapshot(world: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def robot_and_objects(world: Any) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The robot's joints and every object's pose: what a choice's plans rest on."""
     return np.array(world.robot.q, float).copy(), {b: np.array(s.T_world, float).copy() for b, s in world.blocks.items()}
 
@@ -234,7 +230,7 @@ def choose(ctx: Context, loop: TransferLoop, roles: Roles, skill: str, offer: Si
     others = {b: outline_in(T_source_world, world.blocks[b].T_world, fp) for b in c.contents if b != obj}
     x, y, yaw_now = g.planar_of(T_source_world @ world.blocks[obj].T_world)
     floor_half = (c.spec.inner[0] / 2, c.spec.inner[1] / 2)
-    made = snapshot(world)
+    made = robot_and_objects(world)
     reasons: list[str] = []
     picks = False
     # Held off its pads' centre (executive.grasp_slide) only in a top-entry source, and only where
@@ -242,7 +238,7 @@ def choose(ctx: Context, loop: TransferLoop, roles: Roles, skill: str, offer: Si
     slid = slides(loop.taught.size, loop.taught.grasp_yaw) if c.spec.kind_entry.entry == "above" else (0.0,)
     for yaw in grasp_yaws(loop.taught, yaw_now):
         hand = yaw + loop.taught.grasp_yaw
-        again = refused_turn is not None and abs(_wrap(pick_turn(loop.taught, yaw) - np.radians(refused_turn[0]))) < SAME_TURN
+        again = refused_turn is not None and abs(g.wrap(pick_turn(loop.taught, yaw) - np.radians(refused_turn[0]))) < SAME_TURN
         for slide in slid:
             at = f"at {np.degrees(yaw):.0f} deg" + (f", slid {slide * 1e3:+.0f} mm" if slide else "")
             blocked = (f"refused before: {refused_turn[1]}" if again and refused_turn is not None else
